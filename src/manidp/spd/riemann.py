@@ -1,0 +1,115 @@
+"""The affine-invariant Riemannian geometry of SPD matrices, batched over leading dimensions.
+
+Every function takes float64 tensors (numpy arrays and lists are accepted and converted) of
+shape (..., d, d); leading dimensions broadcast. With `validate=True` (the default) SPD inputs
+are checked and a `NotSPDError` names the problem; `validate=False` is the fast path for inner
+loops whose inputs are already known to be SPD.
+
+Formulas (S the base point):
+    Log_S(X) = S^1/2 logm(S^-1/2 X S^-1/2) S^1/2
+    Exp_S(U) = S^1/2 expm(S^-1/2 U S^-1/2) S^1/2
+    d(A, B)  = || logm(A^-1/2 B A^-1/2) ||_F
+    transport A -> B:  U -> E U E^T,  E = A^1/2 (A^-1/2 B A^-1/2)^1/2 A^-1/2
+    <U, V>_S = trace(S^-1 U S^-1 V)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from manidp.spd.checks import check_spd, check_symmetric
+from manidp.spd.functions import EIGENVALUE_FLOOR, expm, logm, sqrtm, sqrtm_and_invsqrtm, sym
+from manidp.utils.tensor import as_float64
+
+
+def _spd(x: Any, name: str, validate: bool) -> torch.Tensor:
+    return check_spd(x, name) if validate else as_float64(x, name)
+
+
+def _tangent(u: Any, name: str, validate: bool) -> torch.Tensor:
+    return check_symmetric(u, name) if validate else as_float64(u, name)
+
+
+def _whiten(chol: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """L^-1 x L^-T for the Cholesky factor L of the base point.
+
+    An explicit inverse of the (well-conditioned, triangular) factor: for batches of small
+    matrices it is about 10x faster than two batched triangular solves, at the same accuracy.
+    """
+    inv = torch.linalg.inv(chol)
+    return sym(inv @ x @ inv.mT)
+
+
+def _color(chol: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """L y L^T."""
+    return sym(chol @ y @ chol.mT)
+
+
+def log_map(base: Any, x: Any, *, validate: bool = True) -> torch.Tensor:
+    """Logarithmic map Log_base(x): (..., d, d) SPD, (..., d, d) SPD -> (..., d, d) symmetric.
+
+    Computed as L logm(L^-1 x L^-T) L^T with base = L L^T, which equals the S^1/2 form exactly
+    (L = S^1/2 Q for an orthogonal Q) and needs one eigendecomposition instead of two.
+    """
+    base, x = _spd(base, "base", validate), _spd(x, "x", validate)
+    chol = torch.linalg.cholesky(sym(base))  # at the base's own batch shape; matmuls broadcast
+    return _color(chol, logm(_whiten(chol, x)))
+
+
+def exp_map(base: Any, u: Any, *, validate: bool = True) -> torch.Tensor:
+    """Exponential map Exp_base(u): (..., d, d) SPD, (..., d, d) symmetric -> (..., d, d) SPD.
+
+    Computed as L expm(L^-1 u L^-T) L^T with base = L L^T (see `log_map`).
+    """
+    base, u = _spd(base, "base", validate), _tangent(u, "u", validate)
+    chol = torch.linalg.cholesky(sym(base))
+    return _color(chol, expm(_whiten(chol, u)))
+
+
+def distance_sq(a: Any, b: Any, *, validate: bool = True) -> torch.Tensor:
+    """Squared affine-invariant distance d^2(a, b): (..., d, d) x2 -> (...).
+
+    Computed from eigenvalues only (Cholesky of `a`, then eigvalsh of L^-1 b L^-T), so that its
+    gradient is exact and finite everywhere, including a == b and repeated eigenvalues (autodiff
+    through eigenvectors is not). Use this, not `distance`, as an optimisation objective.
+    """
+    a, b = _spd(a, "a", validate), _spd(b, "b", validate)
+    eig = torch.linalg.eigvalsh(_whiten(torch.linalg.cholesky(sym(a)), b))
+    return torch.log(eig.clamp_min(EIGENVALUE_FLOOR)).square().sum(-1)
+
+
+def distance(a: Any, b: Any, *, validate: bool = True) -> torch.Tensor:
+    """Affine-invariant distance d(a, b) (...,). Not differentiable at a == b; see `distance_sq`."""
+    return distance_sq(a, b, validate=validate).clamp_min(0.0).sqrt()
+
+
+def transport_operator(a: Any, b: Any, *, validate: bool = True) -> torch.Tensor:
+    """E with transport(a, b, u) = E u E^T: E = a^1/2 (a^-1/2 b a^-1/2)^1/2 a^-1/2, (..., d, d)."""
+    a, b = _spd(a, "a", validate), _spd(b, "b", validate)
+    a_half, a_ihalf = sqrtm_and_invsqrtm(a)
+    return a_half @ sqrtm(sym(a_ihalf @ b @ a_ihalf)) @ a_ihalf
+
+
+def transport(a: Any, b: Any, u: Any, *, validate: bool = True) -> torch.Tensor:
+    """Parallel transport of the tangent vector u at a to the tangent space at b (...,d,d)."""
+    e = transport_operator(a, b, validate=validate)
+    u = _tangent(u, "u", validate)
+    return sym(e @ u @ e.mT)
+
+
+def inner(base: Any, u: Any, v: Any, *, validate: bool = True) -> torch.Tensor:
+    """Affine-invariant inner product <u, v>_base = trace(base^-1 u base^-1 v), (...)."""
+    base = _spd(base, "base", validate)
+    u, v = _tangent(u, "u", validate), _tangent(v, "v", validate)
+    bu = torch.linalg.solve(base, u)
+    bv = torch.linalg.solve(base, v)
+    return (bu * bv.mT).sum((-2, -1))
+
+
+def geodesic(a: Any, b: Any, s: Any, *, validate: bool = True) -> torch.Tensor:
+    """Point at fraction s of the geodesic from a (s=0) to b (s=1): Exp_a(s Log_a(b))."""
+    a, b = _spd(a, "a", validate), _spd(b, "b", validate)
+    s = as_float64(s, "s")[..., None, None]
+    return exp_map(a, s * log_map(a, b, validate=False), validate=False)
