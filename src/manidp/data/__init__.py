@@ -1,0 +1,13 @@
+"""Demonstration data: episode files, readers for robot datasets, synthetic manipulability demos."""
+
+from manidp.data.bme_npz import BMEDemos, load_bme_npz, save_bme_npz
+from manidp.data.synthetic_bme import SCENARIOS, SyntheticBMEConfig, synthesize_bme_demos
+
+__all__ = [
+    "SCENARIOS",
+    "BMEDemos",
+    "SyntheticBMEConfig",
+    "load_bme_npz",
+    "save_bme_npz",
+    "synthesize_bme_demos",
+]
