@@ -68,16 +68,48 @@ def exp_map(base: Any, u: Any, *, validate: bool = True) -> torch.Tensor:
     return _color(chol, expm(_whiten(chol, u)))
 
 
+class _DistanceSq(torch.autograd.Function):
+    """d^2(a, b) = sum_i log(lambda_i)^2, lambda_i the eigenvalues of C = L^-1 b L^-T, a = L L^T.
+
+    Closed-form backward with C = V diag(lambda) V^T:
+        d d^2 / d b =  L^-T V diag(2 log(lambda) / lambda) V^T L^-1
+        d d^2 / d a = -L^-T V diag(2 log(lambda)) V^T L^-1
+    Both are functions of the eigenvalues only through V f(Lambda) V^T, which is unique even
+    where eigenvalues repeat (a == b included), so the gradient is exact everywhere.
+    """
+
+    @staticmethod
+    def forward(ctx, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        chol_inv = torch.linalg.inv(torch.linalg.cholesky(sym(a)))
+        lam, vec = torch.linalg.eigh(sym(chol_inv @ b @ chol_inv.mT))
+        log_lam = torch.log(lam.clamp_min(EIGENVALUE_FLOOR))
+        ctx.save_for_backward(chol_inv, lam, vec, log_lam)
+        return log_lam.square().sum(-1)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
+        chol_inv, lam, vec, log_lam = ctx.saved_tensors
+        u = vec.mT @ chol_inv  # V^T L^-1
+        scale = (2.0 * grad)[..., None] * log_lam
+        grad_a = grad_b = None
+        if ctx.needs_input_grad[0]:
+            grad_a = -(u.mT * scale.unsqueeze(-2)) @ u
+        if ctx.needs_input_grad[1]:
+            grad_b = (u.mT * (scale / lam.clamp_min(EIGENVALUE_FLOOR)).unsqueeze(-2)) @ u
+        return grad_a, grad_b
+
+
 def distance_sq(a: Any, b: Any, *, validate: bool = True) -> torch.Tensor:
     """Squared affine-invariant distance d^2(a, b): (..., d, d) x2 -> (...).
 
-    Computed from eigenvalues only (Cholesky of `a`, then eigvalsh of L^-1 b L^-T), so that its
-    gradient is exact and finite everywhere, including a == b and repeated eigenvalues (autodiff
-    through eigenvectors is not). Use this, not `distance`, as an optimisation objective.
+    Computed from the eigenvalues of L^-1 b L^-T (a = L L^T) with a closed-form backward, so
+    its gradient is exact and finite everywhere, including a == b and repeated eigenvalues
+    (autodiff through eigenvectors is not). Use this, not `distance`, as an objective.
     """
     a, b = _spd(a, "a", validate), _spd(b, "b", validate)
-    eig = torch.linalg.eigvalsh(_whiten(torch.linalg.cholesky(sym(a)), b))
-    return torch.log(eig.clamp_min(EIGENVALUE_FLOOR)).square().sum(-1)
+    a, b = torch.broadcast_tensors(a, b)
+    return _DistanceSq.apply(a, b)
 
 
 def distance(a: Any, b: Any, *, validate: bool = True) -> torch.Tensor:

@@ -1,0 +1,189 @@
+"""Serial chains of revolute joints in torch: batched, differentiable FK and geometric Jacobians.
+
+A chain with n joints is the product
+    T(q) = base · F_1 · R(a_1, q_1) · F_2 · R(a_2, q_2) · ... · F_n · R(a_n, q_n) · tool
+of fixed transforms F_i (4x4) and rotations R(a, q) by q about the unit axis a through the
+origin of the frame they follow. Positions in metres, angles in radians, all in float64.
+Leading dimensions of `fixed`, `axes`, `base` and `tool` are "chain" dimensions, so that
+both arms of a dual-arm robot can be evaluated in one call: q (..., *chains, n).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+from manidp.errors import ShapeError
+from manidp.utils.tensor import as_float64, check_finite
+
+
+def skew(v: torch.Tensor) -> torch.Tensor:
+    """(..., 3) -> (..., 3, 3) with skew(v) @ w == cross(v, w)."""
+    x, y, z = v.unbind(-1)
+    zero = torch.zeros_like(x)
+    return torch.stack(
+        [torch.stack([zero, -z, y], -1), torch.stack([z, zero, -x], -1), torch.stack([-y, x, zero], -1)], -2
+    )
+
+
+class KinematicChain:
+    """Revolute serial chain(s): `fk(q)` and `jacobian(q)`.
+
+    Args:
+        fixed: (*chains, n, 4, 4) fixed transforms F_i.
+        axes: (*chains, n, 3) joint axes a_i in the frame after F_i (normalised here).
+        base: (*chains, 4, 4) world pose of the chain's root (identity if None).
+        tool: (*chains, 4, 4) end-effector point in the last joint's frame (identity if None).
+        joint_names: optional names of the n joints.
+    """
+
+    def __init__(
+        self,
+        fixed: torch.Tensor,
+        axes: torch.Tensor,
+        base: torch.Tensor | None = None,
+        tool: torch.Tensor | None = None,
+        joint_names: Sequence[str] | None = None,
+    ) -> None:
+        fixed, axes = as_float64(fixed, "fixed"), as_float64(axes, "axes")
+        if fixed.ndim < 3 or fixed.shape[-2:] != (4, 4):
+            raise ShapeError(f"fixed must be (..., n, 4, 4), got {tuple(fixed.shape)}")
+        want = (*fixed.shape[:-2], 3)
+        if tuple(axes.shape) != want:
+            raise ShapeError(f"axes must be {want} to match fixed, got {tuple(axes.shape)}")
+        chains = fixed.shape[:-3]
+        eye = torch.eye(4, dtype=torch.float64).expand(*chains, 4, 4)
+        self.fixed = fixed
+        self.axes = axes / torch.linalg.norm(axes, dim=-1, keepdim=True)
+        self.base = eye.clone() if base is None else as_float64(base, "base").expand(*chains, 4, 4).clone()
+        self.tool = eye.clone() if tool is None else as_float64(tool, "tool").expand(*chains, 4, 4).clone()
+        self.joint_names = tuple(joint_names) if joint_names is not None else None
+        # local transform of joint i: F_i [R(a_i, q) 0; 0 1] = F_i + sin(q) F_i K_i + (1 - cos q) F_i K_i^2
+        # with K_i = skew(a_i) (Rodrigues), as 4x4 constants so that FK needs no concatenation
+        k = torch.zeros(*self.axes.shape[:-1], 4, 4, dtype=torch.float64)
+        k[..., :3, :3] = skew(self.axes)
+        self._fk1, self._fk2 = self.fixed @ k, self.fixed @ k @ k
+
+    @property
+    def n_joints(self) -> int:
+        return self.fixed.shape[-3]
+
+    @property
+    def chain_shape(self) -> tuple[int, ...]:
+        return tuple(self.fixed.shape[:-3])
+
+    def check_q(self, q: object, name: str = "q") -> torch.Tensor:
+        q = as_float64(q, name)
+        want = (*self.chain_shape, self.n_joints)
+        if q.ndim < len(want) or tuple(q.shape[q.ndim - len(want) :]) != want:
+            raise ShapeError(
+                f"{name} must have shape (..., {', '.join(map(str, want))}), got {tuple(q.shape)}"
+            )
+        check_finite(q, name)
+        return q
+
+    def joint_frames(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """World frames after each joint (..., n, 4, 4) and the end-effector pose (..., 4, 4)."""
+        return self._frames(self.check_q(q))
+
+    def _frames(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        s, c = torch.sin(q)[..., None, None], torch.cos(q)[..., None, None]
+        local = self.fixed + s * self._fk1 + (1 - c) * self._fk2  # (..., n, 4, 4)
+        pose = self.base.expand(*q.shape[:-1], 4, 4)
+        frames = []
+        for i in range(self.n_joints):
+            pose = pose @ local[..., i, :, :]
+            frames.append(pose)
+        return torch.stack(frames, -3), pose @ self.tool
+
+    def kinematics(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """End-effector rotation (..., 3, 3), position (..., 3) and geometric Jacobian (..., 6, n).
+
+        Differentiable in q with a closed-form backward (the derivative of the geometric
+        Jacobian, `jacobian_derivative`), which is several times cheaper than autograd through
+        the chain of matrix products.
+        """
+        return _ChainKinematics.apply(self.check_q(q), self)
+
+    def kinematics_unchecked(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """`kinematics` for a q already known to be a finite float64 tensor of the right shape."""
+        return _ChainKinematics.apply(q, self)
+
+    def fk(self, q: torch.Tensor) -> torch.Tensor:
+        """End-effector pose in the world frame: (..., n) -> (..., 4, 4)."""
+        rot, pos, _ = self.kinematics(q)
+        top = torch.cat([rot, pos[..., None]], -1)
+        bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64).expand(*pos.shape[:-1], 1, 4)
+        return torch.cat([top, bottom], -2)
+
+    def jacobian(self, q: torch.Tensor) -> torch.Tensor:
+        """Geometric Jacobian, world frame, rows [v; w], point at the end-effector: (..., 6, n)."""
+        return self.kinematics(q)[2]
+
+    def jacobian_derivative(self, q: torch.Tensor) -> torch.Tensor:
+        """dJ/dq (..., 6, n, n) with [..., :, i, j] = d(column i)/d(q_j), in closed form:
+        [w_j x v_i ; w_j x w_i] for j < i and [w_i x v_j ; 0] for j >= i (v, w: columns of J)."""
+        jac = self.jacobian(q).detach()
+        v, w = jac[..., :3, :].mT, jac[..., 3:, :].mT  # (..., n, 3)
+        n = self.n_joints
+        before = torch.tril(torch.ones(n, n, dtype=torch.bool), diagonal=-1)[..., None]  # [i, j]: j < i
+        dv = torch.where(
+            before,
+            torch.linalg.cross(w[..., None, :, :], v[..., :, None, :], dim=-1),
+            torch.linalg.cross(w[..., :, None, :], v[..., None, :, :], dim=-1),
+        )
+        dw = torch.where(before, torch.linalg.cross(w[..., None, :, :], w[..., :, None, :], dim=-1), 0.0)
+        return torch.cat([dv, dw], -1).movedim(-1, -3)
+
+
+def _axial(m: torch.Tensor) -> torch.Tensor:
+    """a with <m, skew(z)> = z . a for every z: (..., 3, 3) -> (..., 3)."""
+    return torch.stack(
+        [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1
+    )
+
+
+def _exclusive_cumsum(x: torch.Tensor, dim: int) -> torch.Tensor:
+    return torch.cumsum(x, dim) - x
+
+
+class _ChainKinematics(torch.autograd.Function):
+    """q (..., n) -> (R_ee, p_ee, J) with the closed-form backward of a revolute chain.
+
+    With v_i, z_i the columns of J (linear, angular):
+        dp/dq_j = v_j,   dR/dq_j = skew(z_j) R,
+        dv_i/dq_j = z_j x v_i (j <= i),  z_i x v_j (j > i),   dz_i/dq_j = z_j x z_i (j < i), 0 else.
+    Contracting with the incoming gradients needs only cumulative sums over the joints.
+    """
+
+    @staticmethod
+    def forward(ctx, q: torch.Tensor, chain: KinematicChain):  # type: ignore[override]
+        with torch.no_grad():
+            frames, ee = chain._frames(q)
+            z = (frames[..., :3, :3] @ chain.axes[..., None]).squeeze(-1)  # (..., n, 3)
+            v = torch.linalg.cross(z, ee[..., None, :3, 3] - frames[..., :3, 3], dim=-1)
+            rot, pos = ee[..., :3, :3].contiguous(), ee[..., :3, 3].contiguous()
+        ctx.save_for_backward(z, v, rot)
+        return rot, pos, torch.cat([v, z], -1).mT
+
+    @staticmethod
+    def backward(ctx, g_rot: torch.Tensor | None, g_pos: torch.Tensor | None, g_jac: torch.Tensor | None):  # type: ignore[override]
+        z, v, rot = ctx.saved_tensors
+        grad = torch.zeros(z.shape[:-1], dtype=z.dtype)
+        if g_pos is not None:
+            grad = grad + (g_pos[..., None, :] * v).sum(-1)
+        if g_rot is not None:
+            grad = grad + (z * _axial(g_rot @ rot.mT)[..., None, :]).sum(-1)
+        if g_jac is not None:
+            gv, gz = g_jac[..., :3, :].mT, g_jac[..., 3:, :].mT  # (..., n, 3)
+            # grad_j = z_j . sum_{i >= j} (v_i x gv_i) + z_j . sum_{i > j} (z_i x gz_i)
+            #        + v_j . sum_{i < j} (gv_i x z_i)
+            c = torch.linalg.cross(v, gv, dim=-1)
+            e = torch.linalg.cross(z, gz, dim=-1)
+            d = torch.linalg.cross(gv, z, dim=-1)
+            ce = c + e
+            suffix = ce.sum(-2, keepdim=True) - torch.cumsum(ce, -2) + c  # inclusive for c, exclusive for e
+            prefix = torch.cumsum(d, -2) - d
+            grad = grad + (z * suffix + v * prefix).sum(-1)
+        return grad, None

@@ -1,0 +1,109 @@
+import pytest
+import torch
+
+from manidp import spd
+from manidp.errors import InvalidInputError, ShapeError
+from manidp.manipulability import manipulability_cost, tci
+from manidp.robot import DualArm
+from tests.conftest import random_spd
+
+
+@pytest.fixture(scope="module")
+def aloha() -> DualArm:
+    return DualArm.aloha()
+
+
+def test_tci_bounds_and_axes():
+    m = random_spd(200, seed=1, spread=1.0)
+    gen = torch.Generator().manual_seed(2)
+    u = torch.randn(5, 3, dtype=torch.float64, generator=gen)
+    eig = torch.linalg.eigvalsh(m)
+    low = eig[:, 0] / eig[:, -1]
+    for kind in ("velocity", "force"):
+        value = tci(m, u, [kind] * 5)
+        assert bool((value >= low - 1e-12).all()) and bool((value <= 1 + 1e-12).all())
+    _, v = torch.linalg.eigh(m)
+    major, minor = v[0, :, -1], v[0, :, 0]
+    assert float(tci(m[0], major[None], ["velocity"])) == pytest.approx(1.0, abs=1e-12)
+    assert float(tci(m[0], minor[None], ["velocity"])) == pytest.approx(float(low[0]), abs=1e-12)
+    assert float(tci(m[0], minor[None], ["force"])) == pytest.approx(1.0, abs=1e-12)
+    assert float(tci(m[0], major[None], ["force"])) == pytest.approx(float(low[0]), abs=1e-12)
+
+
+def test_tci_weighted_mean_and_errors():
+    m = random_spd(1, seed=3)[0]
+    u = torch.eye(3, dtype=torch.float64)[:2]
+    a, b = tci(m, u[:1], ["velocity"]), tci(m, u[1:], ["force"])
+    assert torch.allclose(tci(m, u, ["velocity", "force"], weights=[0.25, 0.75]), 0.25 * a + 0.75 * b)
+    with pytest.raises(InvalidInputError, match="kinds"):
+        tci(m, u, ["velocity", "speed"])
+    with pytest.raises(InvalidInputError, match="summing to 1"):
+        tci(m, u, ["velocity", "force"], weights=[0.5, 0.6])
+    with pytest.raises(ShapeError, match="directions"):
+        tci(m, torch.ones(2, 2), ["velocity", "force"])
+
+
+def _q(n: int, seed: int) -> torch.Tensor:
+    return 0.5 * torch.randn(n, 14, dtype=torch.float64, generator=torch.Generator().manual_seed(seed))
+
+
+@pytest.mark.parametrize("kind", ["bam", "brm"])
+def test_cost_gradient_matches_finite_differences(aloha, kind):
+    q = _q(3, seed=4)
+    target = (aloha.bam(_q(3, seed=5)) if kind == "bam" else aloha.brm(_q(3, seed=5))).detach()
+    x = q.clone().requires_grad_()
+    manipulability_cost(aloha, x, target, kind=kind).sum().backward()
+    h = 1e-6
+    for j in [0, 2, 5, 7, 9, 12]:
+        e = torch.zeros_like(q)
+        e[:, j] = h
+        fd = (
+            manipulability_cost(aloha, q + e, target, kind=kind)
+            - manipulability_cost(aloha, q - e, target, kind=kind)
+        ) / (2 * h)
+        assert torch.allclose(x.grad[:, j], fd, atol=1e-6, rtol=1e-6)
+    # grippers do not move the ellipsoids
+    assert torch.equal(x.grad[:, [6, 13]], torch.zeros(3, 2, dtype=torch.float64))
+
+
+def test_cost_is_zero_at_the_target_and_finite_when_stretched(aloha):
+    q = _q(2, seed=6)
+    target = aloha.bam(q).detach() + 1e-6 * torch.eye(3, dtype=torch.float64)
+    assert torch.allclose(
+        manipulability_cost(aloha, q, target), torch.zeros(2, dtype=torch.float64), atol=1e-12
+    )
+    stretched = torch.zeros(2, 14, dtype=torch.float64)
+    stretched[:, 1] = stretched[:, 8] = -1.2  # shoulders up, elbows straight: singular arms
+    for kind in ("bam", "brm"):
+        x = stretched.clone().requires_grad_()
+        cost = manipulability_cost(aloha, x, target, kind=kind)
+        cost.sum().backward()
+        assert bool(torch.isfinite(cost).all()) and bool(torch.isfinite(x.grad).all())
+
+
+def test_closed_form_manipulability_jacobian_matches_autodiff(aloha):
+    """dM/dq_k = dJ_k J^T + J dJ_k^T with dJ from the closed form, for one arm's velocity ellipsoid."""
+    q = _q(1, seed=7)[0]
+    arm_q = aloha.arm_joints(q)
+    dj = aloha.chain.jacobian_derivative(arm_q)  # (2, 6, n, n): [..., :, i, j] = d col_i / d q_j
+    jac = aloha.chain.jacobian(arm_q)
+    dm = torch.einsum("arij,asi->arsj", dj, jac) + torch.einsum("ari,asij->arsj", jac, dj)  # (2, 6, 6, n)
+    auto = torch.autograd.functional.jacobian(lambda x: aloha.velocity_ellipsoid(x, block="full")[0], q)
+    left_cols = [0, 1, 2, 3, 4, 5]
+    assert torch.allclose(dm[0], auto[..., left_cols], atol=1e-10)
+    # and the gradient of d^2 by the DESIGN formula: -2 tr(M^-1 Log_M(M_hat) M^-1 dM/dq_k)
+    m = jac[0, :3] @ jac[0, :3].T
+    target = spd.exp_map(m, 0.2 * torch.eye(3, dtype=torch.float64))
+    log = spd.log_map(m, target)
+    minv = torch.linalg.inv(m)
+    formula = -2 * torch.einsum("ij,jk,kl,lih->h", minv, log, minv, dm[0, :3, :3])
+    x = q.clone().requires_grad_()
+    spd.distance_sq(aloha.velocity_ellipsoid(x)[0], target).backward()
+    assert torch.allclose(formula, x.grad[:6], atol=1e-9)
+
+
+def test_cost_checks_its_inputs(aloha):
+    with pytest.raises(ValueError, match="kind must be"):
+        manipulability_cost(aloha, torch.zeros(14), torch.eye(3), kind="xyz")
+    with pytest.raises(ValueError, match="not positive definite"):
+        manipulability_cost(aloha, torch.zeros(14), -torch.eye(3))
