@@ -85,6 +85,45 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_direction(text: str) -> tuple[list[float], str]:
+    """'1,0,0:force' -> ([1, 0, 0], 'force')."""
+    vec, _, kind = text.partition(":")
+    kind = kind or "velocity"
+    try:
+        values = [float(v) for v in vec.split(",")]
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z[:velocity|force], got {text!r}") from err
+    if len(values) != 3 or kind not in ("velocity", "force"):
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z[:velocity|force], got {text!r}")
+    return values, kind
+
+
+def _cmd_synth_episode(args: argparse.Namespace) -> int:
+    from manidp.data import synthetic_joint_trajectory, write_episode
+    from manidp.eval.episode_analysis import load_robot
+
+    arm = load_robot(args.robot)
+    qpos = synthetic_joint_trajectory(arm.home.numpy(), steps=args.steps, seed=args.seed)
+    write_episode(
+        args.out, qpos, fps=10.0, attrs={"robot": args.robot, "source": "synthetic", "seed": args.seed}
+    )
+    print(f"wrote a synthetic {args.robot} episode of {args.steps} steps at 10 Hz to {args.out}")
+    return 0
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from manidp.eval.episode_analysis import AnalysisConfig, analyze_episode
+
+    cfg = AnalysisConfig(robot=args.robot, kind=args.kind)
+    if args.direction:
+        cfg.directions = [d for d, _ in args.direction]
+        cfg.kinds = [k for _, k in args.direction]
+    summary = analyze_episode(args.episode, args.out, cfg)
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {args.out}/bme.csv, analysis.json, ellipsoids.png, eigenvalues.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="manidp", description="ManiDP: manipulability-aware diffusion policy tools."
@@ -129,6 +168,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="output model file (.json)")
     p.add_argument("--plot", type=Path, default=None, help="also write a PNG of the eigenvalue profiles")
     p.set_defaults(func=_cmd_fit_bme)
+
+    p = sub.add_parser(
+        "synth-episode",
+        help="write a synthetic bimanual joint trajectory (ALOHA HDF5 layout)",
+        description="A smooth joint trajectory around the robot's home posture, 10 Hz.",
+    )
+    p.add_argument(
+        "--robot", default="aloha", choices=["aloha", "nova2_xtrainer"], help="robot (default aloha)"
+    )
+    p.add_argument("--steps", type=int, default=100, help="steps at 10 Hz (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--out", type=Path, required=True, help="output .hdf5 file")
+    p.set_defaults(func=_cmd_synth_episode)
+
+    p = sub.add_parser(
+        "analyze",
+        help="bimanual manipulability (BAM/BRM, TCI) of an episode, with pictures",
+        description="Reads /observations/qpos of an episode in the ALOHA HDF5 layout and writes the "
+        "ellipsoid "
+        "and TCI per step (CSV, JSON) and pictures.",
+    )
+    p.add_argument("episode", type=Path, help="episode file (.hdf5, ALOHA layout)")
+    p.add_argument(
+        "--robot", default="aloha", choices=["aloha", "nova2_xtrainer"], help="robot (default aloha)"
+    )
+    p.add_argument(
+        "--kind",
+        default="bam",
+        choices=["bam", "brm"],
+        help="bam: symmetric tasks, world frame; brm: asymmetric tasks, left end-effector frame",
+    )
+    p.add_argument(
+        "--direction",
+        type=_parse_direction,
+        action="append",
+        metavar="X,Y,Z[:KIND]",
+        help="a task direction for TCI, kind velocity (default) or force; repeatable "
+        "(default: x, y, z, velocity)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.set_defaults(func=_cmd_analyze)
 
     p = sub.add_parser(
         "demo",

@@ -49,3 +49,17 @@ def test_gradient_exact_at_repeated_eigenvalues(b_eigs):
         h = 1e-6
         fd = (spd.distance_sq(a, b.detach() + h * e) - spd.distance_sq(a, b.detach() - h * e)) / (2 * h)
         assert torch.allclose((b.grad * e).sum(), fd, atol=1e-6)
+
+
+def test_distance_reference_matches_distance_sq_and_its_gradient():
+    a, b = random_spd(6, seed=9), random_spd(6, seed=10)
+    ref = spd.DistanceReference(a)
+    b1, b2 = b.clone().requires_grad_(), b.clone().requires_grad_()
+    d1, d2 = ref.distance_sq(b1), spd.distance_sq(a, b2)
+    assert torch.allclose(d1, d2, atol=1e-12)
+    d1.sum().backward()
+    d2.sum().backward()
+    assert torch.allclose(b1.grad, b2.grad, atol=1e-12)
+    assert torch.autograd.gradcheck(
+        lambda x: ref.distance_sq(x, validate=False), (b.clone().requires_grad_(),)
+    )

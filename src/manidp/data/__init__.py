@@ -1,6 +1,7 @@
 """Demonstration data: episode files, readers for robot datasets, synthetic manipulability demos."""
 
 from manidp.data.bme_npz import BMEDemos, load_bme_npz, save_bme_npz
+from manidp.data.episodes import read_qpos, synthetic_joint_trajectory, write_episode
 from manidp.data.synthetic_bme import SCENARIOS, SyntheticBMEConfig, synthesize_bme_demos
 
 __all__ = [
@@ -8,6 +9,9 @@ __all__ = [
     "BMEDemos",
     "SyntheticBMEConfig",
     "load_bme_npz",
+    "read_qpos",
     "save_bme_npz",
     "synthesize_bme_demos",
+    "synthetic_joint_trajectory",
+    "write_episode",
 ]

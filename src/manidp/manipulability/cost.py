@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import torch
 
 from manidp.spd.checks import check_spd
-from manidp.spd.riemann import distance_sq
+from manidp.spd.riemann import DistanceReference, distance_sq
 
 if TYPE_CHECKING:
     from manidp.robot.dual_arm import DualArm
@@ -37,6 +37,9 @@ def manipulability_cost(
 ) -> torch.Tensor:
     """d^2(B(q) + eps I, target) for q (..., 14) or (..., 12) and target (..., 3, 3) SPD -> (...).
 
+    `target` may also be a `manidp.spd.DistanceReference`, prepared once for many calls (the
+    guidance's 10 denoising steps share one target profile).
+
     B is the translational BAM (kind "bam") or BRM (kind "brm") of `arm`; differentiable with
     respect to q (pass a tensor with requires_grad). `validate=False` skips the SPD check of
     `target` (for inner loops whose targets come from SPD-GMR and are SPD by construction).
@@ -47,6 +50,8 @@ def manipulability_cost(
         b = arm.brm(q, w=w)
     else:
         raise ValueError(f"kind must be 'bam' or 'brm', got {kind!r}")
-    target = check_spd(target, "target") if validate else target
     b = b + _scaled_identity(eps, b.shape[-1])
+    if isinstance(target, DistanceReference):
+        return target.distance_sq(b, validate=False)
+    target = check_spd(target, "target") if validate else target
     return distance_sq(b, target, validate=False)

@@ -25,6 +25,8 @@ EE_SITES = ("left/ee", "right/ee")
 TORQUE_LIMITS = (144.0, 144.0, 59.0, 22.0, 35.0, 35.0)
 # No velocity limit is published for the ViperX 300s joints; pi rad/s is assumed.
 VELOCITY_LIMIT = np.pi
+# gym-aloha's start posture per arm (its keyframe), grippers open.
+HOME = (0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 1.0) * 2
 
 
 def assets_dir() -> Path:
@@ -81,4 +83,5 @@ def build_aloha() -> DualArm:
         notes="joint ranges from the gym-aloha MJCF; torques from an identified ALOHA model "
         "(shoulder 144, elbow 59, forearm roll 22, others 35 N m); velocity pi rad/s assumed",
     )
+    arm.home = torch.tensor(HOME, dtype=torch.float64)
     return arm

@@ -90,12 +90,16 @@ class KinematicChain:
     def _frames(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         s, c = torch.sin(q)[..., None, None], torch.cos(q)[..., None, None]
         local = self.fixed + s * self._fk1 + (1 - c) * self._fk2  # (..., n, 4, 4)
-        pose = self.base.expand(*q.shape[:-1], 4, 4)
+        batch = q.shape[:-1]
+        # flat batches and plain bmm: the products are tiny, so dispatch overhead is what counts
+        local = local.reshape(-1, self.n_joints, 4, 4)
+        pose = self.base.expand(*batch, 4, 4).reshape(-1, 4, 4)
         frames = []
         for i in range(self.n_joints):
-            pose = pose @ local[..., i, :, :]
+            pose = torch.bmm(pose, local[:, i])
             frames.append(pose)
-        return torch.stack(frames, -3), pose @ self.tool
+        ee = torch.bmm(pose, self.tool.expand(*batch, 4, 4).reshape(-1, 4, 4))
+        return torch.stack(frames, -3).reshape(*batch, self.n_joints, 4, 4), ee.reshape(*batch, 4, 4)
 
     def kinematics(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """End-effector rotation (..., 3, 3), position (..., 3) and geometric Jacobian (..., 6, n).
@@ -161,7 +165,7 @@ class _ChainKinematics(torch.autograd.Function):
     def forward(ctx, q: torch.Tensor, chain: KinematicChain):  # type: ignore[override]
         with torch.no_grad():
             frames, ee = chain._frames(q)
-            z = (frames[..., :3, :3] @ chain.axes[..., None]).squeeze(-1)  # (..., n, 3)
+            z = (frames[..., :3, :3] * chain.axes[..., None, :]).sum(-1)  # R_i a_i: (..., n, 3)
             v = torch.linalg.cross(z, ee[..., None, :3, 3] - frames[..., :3, 3], dim=-1)
             rot, pos = ee[..., :3, :3].contiguous(), ee[..., :3, 3].contiguous()
         ctx.save_for_backward(z, v, rot)

@@ -72,6 +72,7 @@ class DualArm:
         limits: joint limits, if known.
         ee_site_names: (left, right) MuJoCo site names, for MuJoCo-based robots.
         mj_model: the `mujoco.MjModel` whose kinematics this is, for MuJoCo-based robots.
+        home: a resting posture in the 14-value layout (zeros if None).
     """
 
     name: str
@@ -81,6 +82,7 @@ class DualArm:
     limits: JointLimits | None = None
     ee_site_names: tuple[str, str] | None = None
     mj_model: mujoco.MjModel | None = field(default=None, repr=False)
+    home: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         if self.chain.chain_shape != (2,):
@@ -92,6 +94,10 @@ class DualArm:
             torch.zeros(2, n, dtype=torch.float64) if self.q_offset is None else as_float64(self.q_offset)
         )
         self._has_offset = bool(self.q_offset.abs().max() > 0)
+        self._arm_index = torch.tensor([*range(n), *range(n + 1, 2 * n + 1)])
+        self.home = (
+            torch.zeros(2 * n + 2, dtype=torch.float64) if self.home is None else as_float64(self.home)
+        )
 
     # ---------------------------------------------------------------- joints
     @property
@@ -111,7 +117,7 @@ class DualArm:
             )
         check_finite(q, "q")
         if q.shape[-1] == 2 * n + 2:
-            q = torch.cat([q[..., :n], q[..., n + 1 : 2 * n + 1]], -1)
+            q = q.index_select(-1, self._arm_index)
         q = q.reshape(*q.shape[:-1], 2, n)
         return q - self.q_offset if self._has_offset else q
 

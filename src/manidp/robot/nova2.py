@@ -31,6 +31,8 @@ TOOL_OFFSET = 0.2
 URDF_LIMITS = ((-6.28, 6.28), (-3.14, 3.14), (-2.79, 2.79), (-6.28, 6.28), (-6.28, 6.28), (-6.28, 6.28))
 ASSUMED_VELOCITY = math.pi  # rad/s, all joints
 ASSUMED_TORQUE = (60.0, 60.0, 30.0, 10.0, 10.0, 10.0)  # N m
+# a bent, forward-reaching posture per arm, gripper open
+HOME = (0.0, -0.6, 1.6, -1.0, -1.5708, 0.0, 1.0) * 2
 
 
 def base_pose(x: float, y: float = 0.0, z: float = 0.0, yaw: float = 0.0) -> torch.Tensor:
@@ -72,4 +74,5 @@ def build_nova2_xtrainer(
             notes="joint ranges from the official nova2_robot.urdf; velocity (pi rad/s) and torque "
             "(60, 60, 30, 10, 10, 10 N m) limits are assumed: Dobot publishes none",
         ),
+        home=torch.tensor(HOME, dtype=torch.float64),
     )

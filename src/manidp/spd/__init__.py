@@ -8,6 +8,7 @@ from manidp.spd.functions import expm, logm, nearest_spd, sqrtm
 from manidp.spd.mandel import congruence_matrix, mandel, unmandel, unvech, vech
 from manidp.spd.mean import mean
 from manidp.spd.riemann import (
+    DistanceReference,
     distance,
     distance_sq,
     exp_map,
@@ -19,6 +20,7 @@ from manidp.spd.riemann import (
 )
 
 __all__ = [
+    "DistanceReference",
     "check_spd",
     "check_symmetric",
     "congruence_matrix",

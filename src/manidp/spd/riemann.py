@@ -68,6 +68,19 @@ def exp_map(base: Any, u: Any, *, validate: bool = True) -> torch.Tensor:
     return _color(chol, expm(_whiten(chol, u)))
 
 
+def _whitened_eig(chol_inv: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    lam, vec = torch.linalg.eigh(sym(chol_inv @ b @ chol_inv.mT))
+    return lam, vec, torch.log(lam.clamp_min(EIGENVALUE_FLOOR))
+
+
+def _grad_b(
+    chol_inv: torch.Tensor, lam: torch.Tensor, vec: torch.Tensor, log_lam: torch.Tensor, grad: torch.Tensor
+):
+    u = vec.mT @ chol_inv  # V^T L^-1
+    scale = (2.0 * grad)[..., None] * log_lam / lam.clamp_min(EIGENVALUE_FLOOR)
+    return (u.mT * scale.unsqueeze(-2)) @ u
+
+
 class _DistanceSq(torch.autograd.Function):
     """d^2(a, b) = sum_i log(lambda_i)^2, lambda_i the eigenvalues of C = L^-1 b L^-T, a = L L^T.
 
@@ -81,8 +94,7 @@ class _DistanceSq(torch.autograd.Function):
     @staticmethod
     def forward(ctx, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         chol_inv = torch.linalg.inv(torch.linalg.cholesky(sym(a)))
-        lam, vec = torch.linalg.eigh(sym(chol_inv @ b @ chol_inv.mT))
-        log_lam = torch.log(lam.clamp_min(EIGENVALUE_FLOOR))
+        lam, vec, log_lam = _whitened_eig(chol_inv, b)
         ctx.save_for_backward(chol_inv, lam, vec, log_lam)
         return log_lam.square().sum(-1)
 
@@ -90,14 +102,44 @@ class _DistanceSq(torch.autograd.Function):
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
         chol_inv, lam, vec, log_lam = ctx.saved_tensors
-        u = vec.mT @ chol_inv  # V^T L^-1
-        scale = (2.0 * grad)[..., None] * log_lam
         grad_a = grad_b = None
         if ctx.needs_input_grad[0]:
-            grad_a = -(u.mT * scale.unsqueeze(-2)) @ u
+            u = vec.mT @ chol_inv
+            grad_a = -(u.mT * ((2.0 * grad)[..., None] * log_lam).unsqueeze(-2)) @ u
         if ctx.needs_input_grad[1]:
-            grad_b = (u.mT * (scale / lam.clamp_min(EIGENVALUE_FLOOR)).unsqueeze(-2)) @ u
+            grad_b = _grad_b(chol_inv, lam, vec, log_lam, grad)
         return grad_a, grad_b
+
+
+class _DistanceSqToReference(torch.autograd.Function):
+    """d^2(reference, b) for a fixed reference given by its inverse Cholesky factor; grad in b only."""
+
+    @staticmethod
+    def forward(ctx, chol_inv: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        lam, vec, log_lam = _whitened_eig(chol_inv, b)
+        ctx.save_for_backward(chol_inv, lam, vec, log_lam)
+        return log_lam.square().sum(-1)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
+        chol_inv, lam, vec, log_lam = ctx.saved_tensors
+        return None, _grad_b(chol_inv, lam, vec, log_lam, grad)
+
+
+class DistanceReference:
+    """Fixed SPD reference matrices (..., d, d) prepared once for many `distance_sq(reference, b)`
+    evaluations (e.g. the target profile over all denoising steps of one action chunk)."""
+
+    def __init__(self, reference: Any, *, validate: bool = True) -> None:
+        self.matrix = _spd(reference, "reference", validate).detach()
+        self.chol_inv = torch.linalg.inv(torch.linalg.cholesky(sym(self.matrix)))
+
+    def distance_sq(self, b: Any, *, validate: bool = True) -> torch.Tensor:
+        """d^2(reference, b) (...,), differentiable in b."""
+        b = _spd(b, "b", validate)
+        chol_inv, b = torch.broadcast_tensors(self.chol_inv, b)
+        return _DistanceSqToReference.apply(chol_inv, b)
 
 
 def distance_sq(a: Any, b: Any, *, validate: bool = True) -> torch.Tensor:
