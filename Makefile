@@ -33,6 +33,7 @@ demo: venv
 
 bench: venv
 	$(PY) benchmarks/spd_ops.py
+	$(PY) benchmarks/manipulability.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from manidp.data.bme_npz import BMEDemos
-from manidp.manipulability.ellipsoids import translational_bam
+from manidp.robot.ellipsoids import translational_bam
 from manidp.robot.serial_chain import DHChain, DHJoint
 
 ARM_DH = (

@@ -1,11 +1,14 @@
 """Manipulability ellipsoids of single and dual arms, and the metrics built on them.
 
-For users with their own kinematics everything here takes raw Jacobians and poses;
+For users with their own kinematics the ellipsoid formulas take raw Jacobians and poses (they
+are implemented next to the kinematics, in `manidp.robot.ellipsoids`, and re-exported here);
 `manidp.robot.DualArm` computes the same quantities from joint angles.
 """
 
 from manidp.manipulability.cost import manipulability_cost
-from manidp.manipulability.ellipsoids import (
+from manidp.manipulability.metrics import mra
+from manidp.manipulability.tci import tci
+from manidp.robot.ellipsoids import (
     bam,
     brm,
     force_ellipsoid,
@@ -14,8 +17,6 @@ from manidp.manipulability.ellipsoids import (
     translational_bam,
     velocity_ellipsoid,
 )
-from manidp.manipulability.metrics import mra
-from manidp.manipulability.tci import tci
 
 __all__ = [
     "bam",

@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING, Any, Literal
 import torch
 
 from manidp.errors import ShapeError
-from manidp.manipulability.ellipsoids import (
+from manidp.robot.chain import KinematicChain
+from manidp.robot.ellipsoids import (
     Block,
     bam,
     brm,
@@ -22,8 +23,7 @@ from manidp.manipulability.ellipsoids import (
     grasp_matrix,
     relative_jacobian_from,
 )
-from manidp.manipulability.ellipsoids import velocity_ellipsoid as _velocity_ellipsoid
-from manidp.robot.chain import KinematicChain
+from manidp.robot.ellipsoids import velocity_ellipsoid as _velocity_ellipsoid
 from manidp.utils.tensor import as_float64, check_finite
 
 if TYPE_CHECKING:

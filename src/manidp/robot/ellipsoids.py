@@ -1,5 +1,8 @@
 """Velocity and force manipulability ellipsoids, BAM and BRM from Jacobians (batched, differentiable).
 
+These formulas need only Jacobians and poses, so they live with the kinematics (DualArm uses
+them) and `manidp.manipulability` re-exports them for users with their own kinematics.
+
 Jacobians are geometric with rows [v; w] (linear velocity first), the reference point at the
 end-effector, and all in one (world) frame unless a docstring says otherwise.
 """
@@ -11,6 +14,7 @@ from typing import Any, Literal
 import torch
 
 from manidp.errors import ShapeError
+from manidp.robot.chain import skew
 from manidp.utils.tensor import as_float64
 
 Block = Literal["translational", "full"]
@@ -64,8 +68,6 @@ def grasp_matrix(p_left: Any, p_right: Any, p_object: Any) -> torch.Tensor:
 
     Maps the two hands' wrenches [f; m] to the object wrench about `p_object`.
     """
-    from manidp.robot.chain import skew
-
     pl, pr, po = (
         as_float64(p_left, "p_left"),
         as_float64(p_right, "p_right"),
@@ -135,8 +137,6 @@ def relative_jacobian_from(
     jac_left: Any, jac_right: Any, rot_left: Any, p_left: Any, p_right: Any
 ) -> torch.Tensor:
     """`relative_jacobian` from the left end-effector's rotation (..., 3, 3) and both positions (..., 3)."""
-    from manidp.robot.chain import skew
-
     jl, jr = _jacobian(jac_left, "J_l"), _jacobian(jac_right, "J_r")
     r2t = as_float64(rot_left, "rot_left").mT
     diff = as_float64(p_right, "p_right") - as_float64(p_left, "p_left")
