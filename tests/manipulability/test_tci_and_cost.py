@@ -107,3 +107,19 @@ def test_cost_checks_its_inputs(aloha):
         manipulability_cost(aloha, torch.zeros(14), torch.eye(3), kind="xyz")
     with pytest.raises(ValueError, match="not positive definite"):
         manipulability_cost(aloha, torch.zeros(14), -torch.eye(3))
+
+
+@pytest.mark.parametrize("kind", ["bam", "brm"])
+@pytest.mark.parametrize("weighted", [False, True])
+def test_fused_cost_equals_autograd_through_the_ellipsoids(aloha, kind, weighted):
+    q = _q(5, seed=11)
+    w = torch.linspace(0.5, 1.5, 12, dtype=torch.float64) if weighted else None
+    target = (aloha.bam(_q(5, seed=12)) if kind == "bam" else aloha.brm(_q(5, seed=12))).detach()
+    x1, x2 = q.clone().requires_grad_(), q.clone().requires_grad_()
+    fused = manipulability_cost(aloha, x1, target, kind=kind, w=w)
+    b = aloha.bam(x2, w=w) if kind == "bam" else aloha.brm(x2, w=w)
+    plain = spd.distance_sq(b + 1e-6 * torch.eye(3, dtype=torch.float64), target)
+    assert torch.allclose(fused, plain, atol=1e-12)
+    (fused * torch.arange(1.0, 6.0, dtype=torch.float64)).sum().backward()
+    (plain * torch.arange(1.0, 6.0, dtype=torch.float64)).sum().backward()
+    assert torch.allclose(x1.grad, x2.grad, atol=1e-10)

@@ -8,7 +8,9 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import torch
 
+from manidp.robot.chain import chain_columns, chain_vjp
 from manidp.spd.checks import check_spd
+from manidp.spd.functions import EIGENVALUE_FLOOR, sym
 from manidp.spd.riemann import DistanceReference, distance_sq
 
 if TYPE_CHECKING:
@@ -44,14 +46,86 @@ def manipulability_cost(
     respect to q (pass a tensor with requires_grad). `validate=False` skips the SPD check of
     `target` (for inner loops whose targets come from SPD-GMR and are SPD by construction).
     """
-    if kind == "bam":
-        b = arm.bam(q, w=w)
-    elif kind == "brm":
-        b = arm.brm(q, w=w)
-    else:
+    if kind not in ("bam", "brm"):
         raise ValueError(f"kind must be 'bam' or 'brm', got {kind!r}")
-    b = b + _scaled_identity(eps, b.shape[-1])
     if isinstance(target, DistanceReference):
-        return target.distance_sq(b, validate=False)
-    target = check_spd(target, "target") if validate else target
-    return distance_sq(b, target, validate=False)
+        reference = target
+    else:
+        reference = DistanceReference(target, validate=validate)
+    if w is not None and not isinstance(w, str) and torch.as_tensor(w).ndim == 2:
+        # full joint weightings: autograd through the general formulas
+        b = arm.bam(q, w=w) if kind == "bam" else arm.brm(q, w=w)
+        return reference.distance_sq(b + _scaled_identity(eps, b.shape[-1]), validate=False)
+    wd = arm._diagonal_weights(w)
+    return _FusedCost.apply(arm.arm_joints(q), arm, reference.chol_inv, kind, wd, eps)
+
+
+def _cost_and_grad(
+    arm: DualArm,
+    qa: torch.Tensor,
+    chol_inv: torch.Tensor,
+    kind: str,
+    w: torch.Tensor | None,
+    eps: float,
+    need_grad: bool,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """d^2(B(q) + eps I, L L^T) and its gradient in the arm joints qa (..., 2, n), by hand.
+
+    BAM = 1/4 sum_arms V_a^T V_a with V the (n, 3) rows of weighted linear Jacobian columns.
+    BRM = R^T (A^T A + V_r^T V_r) R with rows a_i = v_l,i + z_l,i x p, p = p_r - p_l, R the
+    left end-effector rotation (the translational rows of the relative Jacobian).
+    With G = dd^2/dB = L^-T V diag(2 log(lam) / lam) V^T L^-1 the gradients in the columns follow
+    by the product rule, and `chain_vjp` takes them to the joints.
+    """
+    z, v, rot, pos = chain_columns(arm.chain, qa)  # (..., 2, n, 3), ..., (..., 2, 3, 3), (..., 2, 3)
+    vw, zw = (v, z) if w is None else (v * w[..., None], z * w[..., None])
+    if kind == "bam":
+        b = 0.25 * (vw.mT @ vw).sum(-3)
+    else:
+        p = pos[..., 1, :] - pos[..., 0, :]
+        a = vw[..., 0, :, :] + torch.linalg.cross(zw[..., 0, :, :], p[..., None, :], dim=-1)
+        vr = vw[..., 1, :, :]
+        x = a.mT @ a + vr.mT @ vr
+        r2 = rot[..., 0, :, :]
+        b = r2.mT @ x @ r2
+    b = b + _scaled_identity(eps, 3)
+    lam, vec = torch.linalg.eigh(sym(chol_inv @ b @ chol_inv.mT))
+    log_lam = torch.log(lam.clamp_min(EIGENVALUE_FLOOR))
+    value = log_lam.square().sum(-1)
+    if not need_grad:
+        return value, None
+    u = vec.mT @ chol_inv
+    g_b = (u.mT * (2.0 * log_lam / lam.clamp_min(EIGENVALUE_FLOOR)).unsqueeze(-2)) @ u  # (..., 3, 3)
+    if kind == "bam":
+        g_vw = 0.5 * vw @ g_b[..., None, :, :]
+        g_v = g_vw if w is None else g_vw * w[..., None]
+        return value, chain_vjp(z, v, rot, g_v=g_v)
+    g_x = r2 @ g_b @ r2.mT
+    g_r2 = 2.0 * x @ r2 @ g_b
+    g_a = 2.0 * a @ g_x
+    g_vr = 2.0 * vr @ g_x
+    g_zl = torch.linalg.cross(p[..., None, :], g_a, dim=-1)  # d/dz_i of <g_a_i, z_i x p>
+    g_p = torch.linalg.cross(g_a, zw[..., 0, :, :], dim=-1).sum(-2)
+    g_v = torch.stack([g_a, g_vr], -3)
+    g_z = torch.stack([g_zl, torch.zeros_like(g_zl)], -3)
+    if w is not None:
+        g_v, g_z = g_v * w[..., None], g_z * w[..., None]
+    g_pos = torch.stack([-g_p, g_p], -2)
+    g_rot = torch.stack([g_r2, torch.zeros_like(g_r2)], -3)
+    return value, chain_vjp(z, v, rot, g_rot=g_rot, g_pos=g_pos, g_v=g_v, g_z=g_z)
+
+
+class _FusedCost(torch.autograd.Function):
+    """The cost with its gradient computed in the forward pass (the guidance always needs both)."""
+
+    @staticmethod
+    def forward(ctx, qa, arm, chol_inv, kind, w, eps):  # type: ignore[override]
+        value, grad = _cost_and_grad(arm, qa, chol_inv, kind, w, eps, need_grad=ctx.needs_input_grad[0])
+        ctx.save_for_backward(grad if grad is not None else torch.empty(0))
+        return value
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_out):  # type: ignore[override]
+        (grad,) = ctx.saved_tensors
+        return grad_out[..., None, None] * grad, None, None, None, None, None

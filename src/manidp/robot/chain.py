@@ -152,42 +152,67 @@ def _exclusive_cumsum(x: torch.Tensor, dim: int) -> torch.Tensor:
     return torch.cumsum(x, dim) - x
 
 
-class _ChainKinematics(torch.autograd.Function):
-    """q (..., n) -> (R_ee, p_ee, J) with the closed-form backward of a revolute chain.
+def chain_columns(
+    chain: KinematicChain, q: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Without autograd: joint axes z (..., n, 3), linear Jacobian columns v (..., n, 3), and the
+    end-effector rotation (..., 3, 3) and position (..., 3), for a checked q (..., n)."""
+    with torch.no_grad():
+        frames, ee = chain._frames(q)
+        z = (frames[..., :3, :3] * chain.axes[..., None, :]).sum(-1)  # R_i a_i
+        v = torch.linalg.cross(z, ee[..., None, :3, 3] - frames[..., :3, 3], dim=-1)
+    return z, v, ee[..., :3, :3], ee[..., :3, 3]
+
+
+def chain_vjp(
+    z: torch.Tensor,
+    v: torch.Tensor,
+    rot: torch.Tensor,
+    g_rot: torch.Tensor | None = None,
+    g_pos: torch.Tensor | None = None,
+    g_v: torch.Tensor | None = None,
+    g_z: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Gradient in q (..., n) of a scalar whose gradients in the end-effector rotation (..., 3, 3),
+    position (..., 3) and Jacobian columns v, z (..., n, 3) are given (None = zero).
 
     With v_i, z_i the columns of J (linear, angular):
         dp/dq_j = v_j,   dR/dq_j = skew(z_j) R,
-        dv_i/dq_j = z_j x v_i (j <= i),  z_i x v_j (j > i),   dz_i/dq_j = z_j x z_i (j < i), 0 else.
-    Contracting with the incoming gradients needs only cumulative sums over the joints.
+        dv_i/dq_j = z_j x v_i (j <= i),  z_i x v_j (j > i),   dz_i/dq_j = z_j x z_i (j < i), 0 else,
+    so that the contraction needs only cumulative sums over the joints.
     """
+    grad = torch.zeros(z.shape[:-1], dtype=z.dtype)
+    if g_pos is not None:
+        grad = grad + (g_pos[..., None, :] * v).sum(-1)
+    if g_rot is not None:
+        grad = grad + (z * _axial(g_rot @ rot.mT)[..., None, :]).sum(-1)
+    if g_v is not None or g_z is not None:
+        gv = torch.zeros_like(v) if g_v is None else g_v
+        # grad_j = z_j . sum_{i >= j} (v_i x gv_i) + z_j . sum_{i > j} (z_i x gz_i)
+        #        + v_j . sum_{i < j} (gv_i x z_i)
+        c = torch.linalg.cross(v, gv, dim=-1)
+        ce = c if g_z is None else c + torch.linalg.cross(z, g_z, dim=-1)
+        d = torch.linalg.cross(gv, z, dim=-1)
+        suffix = ce.sum(-2, keepdim=True) - torch.cumsum(ce, -2) + c  # inclusive for c, exclusive for e
+        prefix = torch.cumsum(d, -2) - d
+        grad = grad + (z * suffix + v * prefix).sum(-1)
+    return grad
+
+
+class _ChainKinematics(torch.autograd.Function):
+    """q (..., n) -> (R_ee, p_ee, J) with the closed-form backward of `chain_vjp`."""
 
     @staticmethod
     def forward(ctx, q: torch.Tensor, chain: KinematicChain):  # type: ignore[override]
-        with torch.no_grad():
-            frames, ee = chain._frames(q)
-            z = (frames[..., :3, :3] * chain.axes[..., None, :]).sum(-1)  # R_i a_i: (..., n, 3)
-            v = torch.linalg.cross(z, ee[..., None, :3, 3] - frames[..., :3, 3], dim=-1)
-            rot, pos = ee[..., :3, :3].contiguous(), ee[..., :3, 3].contiguous()
+        z, v, rot, pos = chain_columns(chain, q)
+        rot, pos = rot.contiguous(), pos.contiguous()
         ctx.save_for_backward(z, v, rot)
         return rot, pos, torch.cat([v, z], -1).mT
 
     @staticmethod
     def backward(ctx, g_rot: torch.Tensor | None, g_pos: torch.Tensor | None, g_jac: torch.Tensor | None):  # type: ignore[override]
         z, v, rot = ctx.saved_tensors
-        grad = torch.zeros(z.shape[:-1], dtype=z.dtype)
-        if g_pos is not None:
-            grad = grad + (g_pos[..., None, :] * v).sum(-1)
-        if g_rot is not None:
-            grad = grad + (z * _axial(g_rot @ rot.mT)[..., None, :]).sum(-1)
+        g_v = g_z = None
         if g_jac is not None:
-            gv, gz = g_jac[..., :3, :].mT, g_jac[..., 3:, :].mT  # (..., n, 3)
-            # grad_j = z_j . sum_{i >= j} (v_i x gv_i) + z_j . sum_{i > j} (z_i x gz_i)
-            #        + v_j . sum_{i < j} (gv_i x z_i)
-            c = torch.linalg.cross(v, gv, dim=-1)
-            e = torch.linalg.cross(z, gz, dim=-1)
-            d = torch.linalg.cross(gv, z, dim=-1)
-            ce = c + e
-            suffix = ce.sum(-2, keepdim=True) - torch.cumsum(ce, -2) + c  # inclusive for c, exclusive for e
-            prefix = torch.cumsum(d, -2) - d
-            grad = grad + (z * suffix + v * prefix).sum(-1)
-        return grad, None
+            g_v, g_z = g_jac[..., :3, :].mT, g_jac[..., 3:, :].mT
+        return chain_vjp(z, v, rot, g_rot, g_pos, g_v, g_z), None
