@@ -9,9 +9,8 @@ from typing import TYPE_CHECKING, Any, Literal
 import torch
 
 from manidp.robot.chain import chain_columns, chain_vjp
-from manidp.spd.checks import check_spd
 from manidp.spd.functions import EIGENVALUE_FLOOR, sym
-from manidp.spd.riemann import DistanceReference, distance_sq
+from manidp.spd.riemann import DistanceReference
 
 if TYPE_CHECKING:
     from manidp.robot.dual_arm import DualArm
