@@ -1,3 +1,5 @@
+import math
+
 import pytest
 import torch
 
@@ -73,7 +75,12 @@ def test_cost_is_zero_at_the_target_and_finite_when_stretched(aloha):
         manipulability_cost(aloha, q, target), torch.zeros(2, dtype=torch.float64), atol=1e-12
     )
     stretched = torch.zeros(2, 14, dtype=torch.float64)
-    stretched[:, 1] = stretched[:, 8] = -1.2  # shoulders up, elbows straight: singular arms
+    # the ViperX forearm is offset (0.05955 m forward, 0.3 m up) from the shoulder: at this elbow
+    # angle upper arm and forearm are aligned and each arm is (numerically) singular along its reach
+    stretched[:, 2] = stretched[:, 9] = -math.atan2(0.3, 0.05955)
+    for m in aloha.velocity_ellipsoid(stretched):
+        eig = torch.linalg.eigvalsh(m)
+        assert float((eig[..., 0] / eig[..., -1]).max()) < 1e-5
     for kind in ("bam", "brm"):
         x = stretched.clone().requires_grad_()
         cost = manipulability_cost(aloha, x, target, kind=kind)
