@@ -1,0 +1,29 @@
+"""The MuJoCo bimanual benchmark: environment, tasks and scripted experts.
+
+Work in progress (see the README): the environment and the box-lifting task exist; plate wiping,
+plug removal, demonstration recording and task validation are still to come.
+"""
+
+import gymnasium as gym
+
+from manidp.sim.env import BimanualEnv
+from manidp.sim.experts import make_expert
+from manidp.sim.tasks import TASKS
+
+GYM_IDS = {"box_lifting": "manidp/BoxLifting-v0"}
+for _task, _id in GYM_IDS.items():
+    if _id not in gym.registry:
+        gym.register(id=_id, entry_point="manidp.sim.env:BimanualEnv", kwargs={"task": _task})
+
+
+def make(
+    task: str,
+    seed: int | None = None,
+    cameras: tuple[str, ...] = (),
+    image_size: tuple[int, int] = (240, 320),
+) -> BimanualEnv:
+    """The gymnasium environment of `task` (one of `TASKS`)."""
+    return BimanualEnv(task, seed=seed, cameras=cameras, image_size=image_size)
+
+
+__all__ = ["GYM_IDS", "TASKS", "BimanualEnv", "make", "make_expert"]

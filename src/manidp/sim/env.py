@@ -1,0 +1,223 @@
+"""The bimanual MuJoCo environment (gymnasium API) shared by all tasks.
+
+Control at 10 Hz: each `step` holds the action for 50 physics steps of 0.002 s.
+Action (14,): absolute joint targets [left joints 1..6, left gripper, right joints 1..6, right
+gripper], radians and gripper opening in [0, 1] (1 = open). Targets outside the joint ranges are
+clipped to them, grippers to [0, 1]. The environment enforces joint speed limits: the position
+setpoint sent to each actuator moves toward the target at most at the joint's speed limit.
+Observation (dict): qpos (14), qvel (14) in the same layout (gripper velocity in opening per
+second), object_state (per task), bme (3, 3) — the task's BAM or BRM from `manidp.robot` — and
+images/<camera> (H, W, 3) uint8 when cameras are asked for.
+Info: success, tci, difficulty (the hidden parameter), phase (time / nominal duration).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import torch
+
+from manidp.errors import InvalidInputError, ShapeError
+from manidp.manipulability.tci import tci as tci_index
+from manidp.robot import DualArm
+from manidp.robot.aloha import ARM_JOINTS, SIDES
+from manidp.sim.scene import CAMERAS, FINGER_RANGE, build_scene_spec, fingers_to_gripper, gripper_to_fingers
+from manidp.sim.tasks import TASKS, Task
+
+CONTROL_DT = 0.1
+SUBSTEPS = 50
+# Position gains (N m / rad) and damping of the arm actuators; gym-aloha's wrist gains (10-50) are
+# too weak to hold a pose under load, so stiffer ones are set here. Torques stay within the limits.
+ARM_KP = (800.0, 1600.0, 800.0, 200.0, 300.0, 100.0)
+ARM_KV = (40.0, 80.0, 40.0, 4.0, 6.0, 2.0)
+JOINT_FRICTION = 2.0  # N m, instead of gym-aloha's 30-60
+JOINT_ARMATURE = 0.02  # kg m^2, reflected rotor inertia of geared servos (gym-aloha has none)
+
+
+class BimanualEnv(gym.Env):
+    """One task on the ALOHA arms. Build it with `manidp.sim.make`."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        task: str | Task,
+        seed: int | None = None,
+        cameras: tuple[str, ...] = (),
+        image_size: tuple[int, int] = (240, 320),
+    ) -> None:
+        if isinstance(task, str):
+            if task not in TASKS:
+                raise InvalidInputError(f"unknown task {task!r}; expected one of {sorted(TASKS)}")
+            task = TASKS[task]()
+        bad = [c for c in cameras if c not in CAMERAS]
+        if bad:
+            raise InvalidInputError(f"unknown camera(s) {bad}; expected some of {list(CAMERAS)}")
+        self.task, self.cameras, self.image_size = task, tuple(cameras), tuple(image_size)
+        spec = build_scene_spec()
+        for act in spec.actuators:
+            joint = act.target.split("/")[-1]
+            if joint in ARM_JOINTS:
+                k = ARM_JOINTS.index(joint)
+                act.gainprm[0] = ARM_KP[k]
+                act.biasprm[1:3] = [-ARM_KP[k], -ARM_KV[k]]
+        for joint in spec.joints:
+            if joint.name.split("/")[-1] in ARM_JOINTS:
+                joint.frictionloss = JOINT_FRICTION
+                joint.armature = JOINT_ARMATURE
+        task.add_objects(spec)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        task.bind(self.model)
+        self.arm = DualArm.aloha()
+        m = self.model
+        self._arm_qadr = np.array(
+            [m.jnt_qposadr[m.joint(f"vx300s_{s}/{j}").id] for s in SIDES for j in ARM_JOINTS]
+        )
+        self._arm_dadr = np.array(
+            [m.jnt_dofadr[m.joint(f"vx300s_{s}/{j}").id] for s in SIDES for j in ARM_JOINTS]
+        )
+        self._finger_qadr = np.array([m.jnt_qposadr[m.joint(f"vx300s_{s}/left_finger").id] for s in SIDES])
+        self._finger_dadr = np.array([m.jnt_dofadr[m.joint(f"vx300s_{s}/left_finger").id] for s in SIDES])
+        act_joint = [m.joint(m.actuator_trnid[i, 0]).name for i in range(m.nu)]
+        self._arm_act = np.array([act_joint.index(f"vx300s_{s}/{j}") for s in SIDES for j in ARM_JOINTS])
+        self._finger_act = np.array(
+            [
+                [act_joint.index(f"vx300s_{s}/left_finger"), act_joint.index(f"vx300s_{s}/right_finger")]
+                for s in SIDES
+            ]
+        )
+        self._lower = self.arm.limits.lower.reshape(-1).numpy()
+        self._upper = self.arm.limits.upper.reshape(-1).numpy()
+        self._vmax = self.arm.limits.velocity.reshape(-1).numpy()
+        self._directions = torch.tensor(task.info.directions, dtype=torch.float64)
+        low = np.concatenate([self._lower[:6], [0.0], self._lower[6:], [0.0]])
+        high = np.concatenate([self._upper[:6], [1.0], self._upper[6:], [1.0]])
+        self.action_space = gym.spaces.Box(low=low, high=high, dtype=np.float64)
+        n_obj = len(task.object_state(self.model, self.data))
+        spaces = {
+            "qpos": gym.spaces.Box(-np.inf, np.inf, (14,), np.float64),
+            "qvel": gym.spaces.Box(-np.inf, np.inf, (14,), np.float64),
+            "object_state": gym.spaces.Box(-np.inf, np.inf, (n_obj,), np.float64),
+            "bme": gym.spaces.Box(-np.inf, np.inf, (3, 3), np.float64),
+        }
+        if self.cameras:
+            h, w = self.image_size
+            spaces["images"] = gym.spaces.Dict(
+                {c: gym.spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras}
+            )
+        self.observation_space = gym.spaces.Dict(spaces)
+        self._renderer: mujoco.Renderer | None = None
+        self._setpoint = np.zeros(12)
+        self._step_count = 0
+        self._difficulty = 0.0
+        self._seed = seed
+        self.np_random = np.random.default_rng(seed)
+
+    # ----------------------------------------------------------------- state
+    def _qpos14(self) -> np.ndarray:
+        q = self.data.qpos[self._arm_qadr]
+        g = fingers_to_gripper(self.data.qpos[self._finger_qadr])
+        return np.concatenate([q[:6], g[:1], q[6:], g[1:]])
+
+    def _qvel14(self) -> np.ndarray:
+        v = self.data.qvel[self._arm_dadr]
+        g = self.data.qvel[self._finger_dadr] / (FINGER_RANGE[1] - FINGER_RANGE[0])
+        return np.concatenate([v[:6], g[:1], v[6:], g[1:]])
+
+    def bme(self, qpos14: np.ndarray | None = None) -> np.ndarray:
+        q = torch.from_numpy(self._qpos14() if qpos14 is None else qpos14)
+        return (self.arm.bam(q) if self.task.info.representation == "bam" else self.arm.brm(q)).numpy()
+
+    def _observation(self) -> dict[str, Any]:
+        obs = {
+            "qpos": self._qpos14(),
+            "qvel": self._qvel14(),
+            "object_state": self.task.object_state(self.model, self.data),
+            "bme": self.bme(),
+        }
+        if self.cameras:
+            obs["images"] = {c: self.render_camera(c) for c in self.cameras}
+        return obs
+
+    def _info(self, obs: dict[str, Any]) -> dict[str, Any]:
+        tci = float(tci_index(torch.from_numpy(obs["bme"]), self._directions, self.task.info.kinds))
+        return {
+            "success": self.task.success(self.model, self.data),
+            "tci": tci,
+            "difficulty": self._difficulty,
+            "phase": self._step_count / self.task.info.episode_steps,
+        }
+
+    def render_camera(self, camera: str) -> np.ndarray:
+        if self._renderer is None:
+            h, w = self.image_size
+            self._renderer = mujoco.Renderer(self.model, height=h, width=w)
+        self._renderer.update_scene(self.data, camera=camera)
+        return self._renderer.render().copy()
+
+    def render(self) -> np.ndarray:
+        return self.render_camera(self.cameras[0] if self.cameras else "angle")
+
+    # ----------------------------------------------------------------- control
+    def _set_grippers(self, action14: np.ndarray) -> None:
+        for side, g in enumerate((action14[6], action14[13])):
+            x = gripper_to_fingers(g)
+            self.data.ctrl[self._finger_act[side, 0]] = x
+            self.data.ctrl[self._finger_act[side, 1]] = -x
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self.np_random = np.random.default_rng(seed)
+        mujoco.mj_resetData(self.model, self.data)
+        home = self.arm.home.numpy()
+        arm_home = np.concatenate([home[:6], home[7:13]])
+        self.data.qpos[self._arm_qadr] = arm_home
+        self.data.qpos[self._finger_qadr] = [gripper_to_fingers(home[6]), gripper_to_fingers(home[13])]
+        self._difficulty = self.task.reset(self.model, self.data, self.np_random)
+        self._setpoint = arm_home.copy()
+        self.data.ctrl[self._arm_act] = arm_home
+        self._set_grippers(home)
+        mujoco.mj_forward(self.model, self.data)
+        for _ in range(SUBSTEPS):  # let objects settle on the table
+            mujoco.mj_step(self.model, self.data)
+        self._step_count = 0
+        obs = self._observation()
+        return obs, self._info(obs)
+
+    def check_action(self, action: Any) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (14,):
+            raise ShapeError(
+                f"action must have 14 values [left joints 1..6, left gripper, right joints 1..6, "
+                f"right gripper], got shape {a.shape}"
+            )
+        if not np.isfinite(a).all():
+            raise InvalidInputError(
+                f"action contains NaN or inf at indices {np.flatnonzero(~np.isfinite(a)).tolist()}"
+            )
+        return np.clip(a, self.action_space.low, self.action_space.high)
+
+    def step(self, action: Any):
+        a = self.check_action(action)
+        target = np.concatenate([a[:6], a[7:13]])
+        self._set_grippers(a)
+        max_delta = self._vmax * self.model.opt.timestep
+        for _ in range(SUBSTEPS):
+            self._setpoint = self._setpoint + np.clip(target - self._setpoint, -max_delta, max_delta)
+            self.data.ctrl[self._arm_act] = self._setpoint
+            mujoco.mj_step(self.model, self.data)
+            self.task.physics_step(self.model, self.data)
+        self._step_count += 1
+        obs = self._observation()
+        info = self._info(obs)
+        truncated = self._step_count >= self.task.info.episode_steps
+        return obs, float(info["success"]), False, truncated, info
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,89 @@
+"""The benchmark's MuJoCo scene: the ALOHA arms of gym-aloha, edited with `mujoco.MjSpec`.
+
+Changes to the shipped model (nothing is copied into the repository):
+- arm actuators torque-limited at an identified ALOHA model's values (`TORQUE_LIMITS`);
+- a capsule pad at each end-effector site (radius `PAD_RADIUS`, axis along the gripper's y,
+  horizontal at any pitch), the hands' contact with task objects, so that the contact
+  geometry does not change with the gripper's pitch;
+- task objects collide with pads and the table only (collision bit 2), not with fingers or links;
+- the table collides through a flat box at z = 0 (the mesh's convex hull is not flat);
+- physics step 0.002 s, shadows and multisampling off for fast offscreen rendering;
+- the cameras of gym-aloha ("top", "angle", "left_pillar", "right_pillar", "front_close").
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from manidp.robot.aloha import ARM_JOINTS, EE_SITES, SIDES, TORQUE_LIMITS, aloha_spec
+
+TIMESTEP = 0.002
+PAD_RADIUS = 0.018
+PAD_HALF_LENGTH = 0.04
+TABLE_TOP_Z = 0.0
+OBJECT_BIT = 2  # contype/conaffinity bit shared by task objects, pads and the table
+CAMERAS = ("top", "angle", "left_pillar", "right_pillar", "front_close")
+FINGER_RANGE = (0.021, 0.057)  # m, finger slide joint: closed .. open
+
+
+def build_scene_spec() -> mujoco.MjSpec:
+    """MjSpec of the arms on the table with torque limits and contact pads; tasks add objects."""
+    spec = aloha_spec()
+    spec.option.timestep = TIMESTEP
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST  # stable with stiff position servos
+    spec.visual.quality.shadowsize = 0
+    spec.visual.quality.offsamples = 0
+    for light in spec.lights:
+        light.castshadow = False
+    limits = dict(zip(ARM_JOINTS, TORQUE_LIMITS, strict=True))
+    for act in spec.actuators:
+        joint = act.target.split("/")[-1]
+        if joint in limits:
+            act.forcelimited = True
+            act.forcerange = np.array([-limits[joint], limits[joint]])
+    # the tabletop mesh's convex hull is not flat where objects stand: collide with a box instead
+    mesh = spec.geom("table")
+    mesh.contype = mesh.conaffinity = 0
+    spec.body("table").add_geom(
+        name="table_top",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.61, 0.381, 0.015],
+        pos=[0.0, 0.0, TABLE_TOP_Z - 0.015],
+        rgba=[0, 0, 0, 0],
+        contype=1,
+        conaffinity=1 | OBJECT_BIT,
+        group=3,
+    )
+    for side, site_name in zip(SIDES, EE_SITES, strict=True):
+        body = spec.body(f"vx300s_{side}/gripper_link")
+        site = next(s for s in body.sites if s.name == site_name)
+        pad = body.add_geom(
+            name=f"{side}/pad",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[PAD_RADIUS, PAD_HALF_LENGTH, 0],
+            pos=site.pos + np.array([PAD_RADIUS, 0.0, 0.0]),
+            quat=[np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0],  # capsule axis along the gripper's y
+            rgba=[0.9, 0.6, 0.2, 1.0],
+            contype=OBJECT_BIT,
+            conaffinity=OBJECT_BIT,
+            condim=4,
+            friction=[1.0, 0.02, 0.001],
+        )
+        pad.group = 1
+    for side in SIDES:  # the two fingers of a gripper overlap slightly: ignore their contacts
+        spec.add_exclude(
+            bodyname1=f"vx300s_{side}/left_finger_link", bodyname2=f"vx300s_{side}/right_finger_link"
+        )
+    return spec
+
+
+def gripper_to_fingers(g: float) -> float:
+    """Normalised gripper opening in [0, 1] (1 = open) -> left finger slide position [m]."""
+    lo, hi = FINGER_RANGE
+    return lo + float(np.clip(g, 0.0, 1.0)) * (hi - lo)
+
+
+def fingers_to_gripper(x: np.ndarray) -> np.ndarray:
+    lo, hi = FINGER_RANGE
+    return (np.asarray(x) - lo) / (hi - lo)

@@ -1,0 +1,61 @@
+"""What a task declares and does."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    """A task's declaration.
+
+    coordination: "symmetric" (BAM) or "asymmetric" (BRM).
+    directions: (k, 3) unit task directions in the ellipsoid's frame (world for BAM, left
+        end-effector for BRM); kinds: "force" or "velocity" per direction (see manidp.manipulability.tci).
+    episode_steps: control steps at 10 Hz; difficulty: (low, high) of the hidden parameter.
+    """
+
+    name: str
+    coordination: str
+    representation: str
+    directions: tuple[tuple[float, float, float], ...]
+    kinds: tuple[str, ...]
+    episode_steps: int
+    difficulty: tuple[float, float]
+    difficulty_name: str
+    object_state: str
+    description: str
+
+
+class Task(ABC):
+    """A task adds its objects to the scene, randomises them per episode and judges success."""
+
+    info: TaskInfo
+
+    @abstractmethod
+    def add_objects(self, spec: mujoco.MjSpec) -> None:
+        """Add bodies and geoms to the scene spec before compiling."""
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        """Look up ids in the compiled model (called once)."""
+        return None
+
+    @abstractmethod
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> float:
+        """Randomise object pose and the hidden difficulty (set in `model`); return the difficulty."""
+
+    @abstractmethod
+    def object_state(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        """The task's object observation (documented in `info.object_state`)."""
+
+    @abstractmethod
+    def success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        """Success test from the simulator's state."""
+
+    def physics_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Called after every physics step (e.g. to accumulate wiping)."""
+        return None

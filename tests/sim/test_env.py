@@ -1,0 +1,96 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from manidp import sim
+from manidp.errors import InvalidInputError, ShapeError
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = sim.make("box_lifting")
+    yield e
+    e.close()
+
+
+def _rollout(env, policy, seed: int):
+    obs, info = env.reset(seed=seed)
+    states = [obs["object_state"].copy()]
+    for _ in range(env.task.info.episode_steps):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        states.append(obs["object_state"].copy())
+    assert truncated and not terminated
+    return np.array(states), obs, info
+
+
+def test_spaces_match_the_documentation(env):
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert obs["qpos"].shape == (14,) and obs["qvel"].shape == (14,) and obs["bme"].shape == (3, 3)
+    assert obs["object_state"].shape == (7,)
+    assert env.action_space.shape == (14,)
+    assert env.action_space.low[6] == 0.0 and env.action_space.high[13] == 1.0
+    assert set(info) == {"success", "tci", "difficulty", "phase"}
+    lo, hi = env.task.info.difficulty
+    assert lo <= info["difficulty"] <= hi and 0 < info["tci"] <= 1 and info["phase"] == 0.0
+    np.testing.assert_allclose(obs["bme"], env.arm.bam(obs["qpos"]).numpy())
+
+
+def test_registered_with_gymnasium():
+    e = gym.make("manidp/BoxLifting-v0")
+    obs, _ = e.reset(seed=1)
+    assert obs["qpos"].shape == (14,)
+    e.close()
+
+
+def test_bad_actions_raise_and_targets_are_clipped(env):
+    env.reset(seed=0)
+    with pytest.raises(ShapeError, match="14 values"):
+        env.step(np.zeros(12))
+    bad = env.arm.home.numpy().copy()
+    bad[3] = np.nan
+    with pytest.raises(InvalidInputError, match=r"NaN or inf at indices \[3\]"):
+        env.step(bad)
+    far = env.arm.home.numpy().copy()
+    far[1], far[6] = 10.0, 5.0
+    np.testing.assert_allclose(env.check_action(far)[[1, 6]], [env.action_space.high[1], 1.0])
+
+
+def test_same_seed_same_trajectory(env):
+    home = env.arm.home.numpy()
+    expert_a = sim.make_expert("box_lifting", posture=0.0, seed=3)
+    a, _, _ = _rollout(env, expert_a, seed=3)
+    expert_b = sim.make_expert("box_lifting", posture=0.0, seed=3)
+    b, _, _ = _rollout(env, expert_b, seed=3)
+    np.testing.assert_array_equal(a, b)
+    c, _, _ = _rollout(env, lambda obs: home, seed=4)
+    assert not np.allclose(a[0], c[0])  # another seed places the box elsewhere
+
+
+def test_success_goes_both_ways(env):
+    home = env.arm.home.numpy()
+    _, _, idle = _rollout(env, lambda obs: home, seed=0)
+    assert not idle["success"]
+    _, _, good = _rollout(env, sim.make_expert("box_lifting", posture=0.0, seed=0), seed=0)
+    assert good["success"]
+    # the same plan with a steeply pitched gripper cannot squeeze hard enough
+    _, _, steep = _rollout(env, sim.make_expert("box_lifting", posture=1.0, seed=0), seed=0)
+    assert not steep["success"]
+
+
+def test_speed_limit_is_enforced(env):
+    env.reset(seed=0)
+    target = env.arm.home.numpy().copy()
+    target[0] += 2.0  # waist: 2 rad away, the limit is pi rad/s
+    obs, *_ = env.step(target)
+    moved = obs["qpos"][0] - env.arm.home.numpy()[0]
+    assert 0.05 < moved <= np.pi * 0.1 + 1e-3
+
+
+def test_unknown_task_and_camera():
+    with pytest.raises(InvalidInputError, match="unknown task"):
+        sim.make("juggling")
+    with pytest.raises(InvalidInputError, match="unknown camera"):
+        sim.make("box_lifting", cameras=("ceiling",))
+    with pytest.raises(InvalidInputError, match="posture must"):
+        sim.make_expert("box_lifting", posture=1.5)
