@@ -27,7 +27,10 @@ def test_fit_reports_bad_input_clearly(tmp_path, capsys):
     assert "no demonstration file" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("command", ["synth-bme", "fit-bme", "demo", "synth-episode", "analyze"])
+@pytest.mark.parametrize(
+    "command",
+    ["synth-bme", "fit-bme", "demo", "synth-episode", "analyze", "demos", "validate-task", "render"],
+)
 def test_every_command_has_help(command):
     parser = build_parser()
     with pytest.raises(SystemExit) as exc:

@@ -5,11 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from manidp import __version__
-from manidp.errors import ManidpError
+from manidp.errors import FileFormatError, ManidpError
 
 
 def _cmd_synth_bme(args: argparse.Namespace) -> int:
@@ -124,6 +127,94 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_demos(args: argparse.Namespace) -> int:
+    from manidp.sim.demos import DemoConfig, generate_demos
+
+    cfg = DemoConfig(
+        task=args.task,
+        n=args.n,
+        out=args.out,
+        workers=args.workers,
+        cameras=tuple(args.cameras),
+        base_seed=args.seed,
+    )
+    start = time.perf_counter()
+    summary = generate_demos(cfg)
+    summary["seconds"] = round(time.perf_counter() - start, 1)
+    print(json.dumps(summary, indent=2))
+    return 0 if summary["episodes"] >= args.n else 1
+
+
+def _cmd_validate_task(args: argparse.Namespace) -> int:
+    from manidp.sim.validate import ValidationConfig, validate_task
+
+    result = validate_task(
+        ValidationConfig(task=args.task, episodes=args.episodes, replays=args.replays), progress=not args.json
+    )
+    if args.video:
+        _validation_videos(args.task, args.video)
+        result["videos"] = str(args.video)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"{args.task}: success over {args.episodes} seeded episodes")
+        for key in ("compatible", "incompatible", "idle"):
+            print(f"  {key:12s} {result[key]:.2f}   mean TCI {result['tci'][key]:.3f}")
+        print(
+            f"  replay       {result['replay']:.2f}   (recorded {result['replay_recorded']:.2f}, "
+            f"agreement {result['replay_agreement']:.2f})"
+        )
+    return 0
+
+
+def _validation_videos(task: str, folder: Path) -> None:
+    from manidp.sim.env import BimanualEnv
+    from manidp.sim.experts import make_expert
+    from manidp.sim.rollout import run_episode
+    from manidp.sim.validate import VALIDATION_SEED
+    from manidp.viz.video import write_video
+
+    env = BimanualEnv(task, cameras=("angle",))
+    try:
+        for posture in ("compatible", "incompatible"):
+            rec = run_episode(
+                env,
+                make_expert(task, posture=posture, seed=VALIDATION_SEED),
+                VALIDATION_SEED,
+                record_images=True,
+            )
+            write_video(Path(folder) / f"{task}_{posture}.mp4", rec.images["angle"])
+    finally:
+        env.close()
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from manidp.data.episodes import read_actions_and_attrs
+    from manidp.sim.env import BimanualEnv
+    from manidp.viz.video import write_video
+
+    actions, attrs = read_actions_and_attrs(args.episode)
+    if "task" not in attrs or "seed" not in attrs:
+        raise FileFormatError(
+            f"{args.episode} has no 'task' and 'seed' attributes: it was not recorded by manidp demos"
+        )
+    env = BimanualEnv(attrs["task"], cameras=(args.camera,), image_size=(args.height, args.width))
+    try:
+        obs, _ = env.reset(seed=int(attrs["seed"]))
+        frames = [obs["images"][args.camera]]
+        for action in actions:
+            obs, _, _, _, info = env.step(action)
+            frames.append(obs["images"][args.camera])
+    finally:
+        env.close()
+    write_video(args.out, np.asarray(frames))
+    print(
+        f"wrote {args.out}: {len(frames)} frames at 10 Hz; replay success {info['success']} "
+        f"(recorded {attrs.get('success')})"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="manidp", description="ManiDP: manipulability-aware diffusion policy tools."
@@ -209,6 +300,49 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.set_defaults(func=_cmd_analyze)
+
+    p = sub.add_parser(
+        "demos",
+        help="record successful scripted demonstrations of a simulated task (HDF5 episodes)",
+        description="Runs the task's scripted expert with a posture drawn per episode and keeps the "
+        "successful episodes; resumable (existing episodes are kept).",
+    )
+    p.add_argument("--task", required=True, help="task name (e.g. box_lifting)")
+    p.add_argument("--n", type=int, default=100, help="successful episodes to record (default 100)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--cameras", nargs="*", default=[], help="cameras to record (e.g. top angle)")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
+    p.set_defaults(func=_cmd_demos)
+
+    p = sub.add_parser(
+        "validate-task",
+        help="does posture decide success? compatible / incompatible expert, idle, replay",
+        description="Success rates and mean TCI of the compatible expert, the incompatible expert, a "
+        "do-nothing policy and open-loop replays of recorded demonstrations, on fixed seeds.",
+    )
+    p.add_argument("task", help="task name (e.g. box_lifting)")
+    p.add_argument("--episodes", type=int, default=50, help="seeded episodes per policy (default 50)")
+    p.add_argument(
+        "--replays", type=int, default=10, help="demonstrations recorded and replayed (default 10)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--video", type=Path, default=None, help="also write videos of both experts to this folder"
+    )
+    p.set_defaults(func=_cmd_validate_task)
+
+    p = sub.add_parser(
+        "render",
+        help="replay a recorded episode with a camera and write an mp4",
+        description="Replays the actions of an episode recorded by `manidp demos` from its seed.",
+    )
+    p.add_argument("episode", type=Path, help="episode file (.hdf5)")
+    p.add_argument("--out", type=Path, required=True, help="output video (.mp4)")
+    p.add_argument("--camera", default="angle", help="camera (default angle)")
+    p.add_argument("--height", type=int, default=240, help="image height (default 240)")
+    p.add_argument("--width", type=int, default=320, help="image width (default 320)")
+    p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser(
         "demo",

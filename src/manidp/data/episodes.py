@@ -85,3 +85,26 @@ def synthetic_joint_trajectory(
     for g in (n, 2 * n + 1):  # grippers in [0, 1]
         q[:, g] = 0.5 + 0.5 * np.cos(2 * np.pi * s[:, 0])
     return q
+
+
+def read_actions_and_attrs(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
+    """(/action (T, 14), the file's attributes) of an episode, for replays."""
+    path = Path(path)
+    if not path.exists():
+        raise FileFormatError(f"no episode file at {path}")
+    try:
+        with h5py.File(path, "r") as f:
+            if "/action" not in f:
+                raise FileFormatError(f"{path} lacks the dataset '/action' (ALOHA layout expected)")
+            return np.asarray(f["/action"], dtype=np.float64), {k: _plain(v) for k, v in f.attrs.items()}
+    except OSError as err:
+        raise FileFormatError(f"{path} is not a readable HDF5 file ({err})") from err
+
+
+def _plain(value: Any) -> Any:
+    """HDF5 attribute -> a plain Python value."""
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
