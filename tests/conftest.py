@@ -1,3 +1,7 @@
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; before anything imports mujoco
+
 import pytest
 import torch
 

@@ -24,17 +24,21 @@ from manidp.errors import InvalidInputError, ShapeError
 from manidp.manipulability.tci import tci as tci_index
 from manidp.robot import DualArm
 from manidp.robot.aloha import ARM_JOINTS, SIDES
-from manidp.sim.scene import CAMERAS, FINGER_RANGE, build_scene_spec, fingers_to_gripper, gripper_to_fingers
+from manidp.sim.scene import (
+    ARM_KP,
+    ARM_KV,
+    CAMERAS,
+    FINGER_RANGE,
+    JOINT_ARMATURE,
+    JOINT_FRICTION,
+    build_scene_spec,
+    fingers_to_gripper,
+    gripper_to_fingers,
+)
 from manidp.sim.tasks import TASKS, Task
 
 CONTROL_DT = 0.1
 SUBSTEPS = 50
-# Position gains (N m / rad) and damping of the arm actuators; gym-aloha's wrist gains (10-50) are
-# too weak to hold a pose under load, so stiffer ones are set here. Torques stay within the limits.
-ARM_KP = (800.0, 1600.0, 800.0, 200.0, 300.0, 100.0)
-ARM_KV = (40.0, 80.0, 40.0, 4.0, 6.0, 2.0)
-JOINT_FRICTION = 2.0  # N m, instead of gym-aloha's 30-60
-JOINT_ARMATURE = 0.02  # kg m^2, reflected rotor inertia of geared servos (gym-aloha has none)
 
 
 class BimanualEnv(gym.Env):

@@ -25,6 +25,12 @@ TABLE_TOP_Z = 0.0
 OBJECT_BIT = 2  # contype/conaffinity bit shared by task objects, pads and the table
 CAMERAS = ("top", "angle", "left_pillar", "right_pillar", "front_close")
 FINGER_RANGE = (0.021, 0.057)  # m, finger slide joint: closed .. open
+# Position gains (N m / rad) and damping of the arm actuators; gym-aloha's wrist gains (10-50) are
+# too weak to hold a pose under load, so stiffer ones are set. Torques stay within the limits.
+ARM_KP = (800.0, 1600.0, 800.0, 200.0, 300.0, 100.0)
+ARM_KV = (40.0, 80.0, 40.0, 4.0, 6.0, 2.0)
+JOINT_FRICTION = 2.0  # N m, instead of gym-aloha's 30-60
+JOINT_ARMATURE = 0.02  # kg m^2, reflected rotor inertia of geared servos (gym-aloha has none)
 
 
 def build_scene_spec() -> mujoco.MjSpec:
@@ -32,6 +38,11 @@ def build_scene_spec() -> mujoco.MjSpec:
     spec = aloha_spec()
     spec.option.timestep = TIMESTEP
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST  # stable with stiff position servos
+    # elliptic friction cones, a high impratio and noslip iterations: held objects do not creep
+    # under friction forces well inside the cone (MuJoCo's soft default contacts let them slip)
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0
+    spec.option.noslip_iterations = 10
     spec.visual.quality.shadowsize = 0
     spec.visual.quality.offsamples = 0
     for light in spec.lights:

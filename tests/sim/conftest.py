@@ -1,0 +1,85 @@
+"""A small task for testing the simulation tools independently of any benchmark task's tuning:
+touch a ball resting on the table with the left pad. The expert reaches it by IK; success is a
+pad-ball contact at the end of the episode, read from the simulator's contacts."""
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from manidp.sim.ik import gripper_rotation, solve_ik
+from manidp.sim.scene import OBJECT_BIT, PAD_RADIUS, TABLE_TOP_Z
+from manidp.sim.tasks import TASKS, Task, TaskInfo
+
+BALL_RADIUS = 0.03
+
+
+class TouchBall(Task):
+    info = TaskInfo(
+        name="touch_ball",
+        coordination="symmetric",
+        representation="bam",
+        directions=((1.0, 0.0, 0.0),),
+        kinds=("velocity",),
+        episode_steps=30,
+        difficulty=(0.1, 0.2),
+        difficulty_name="ball mass [kg]",
+        object_state="ball position (3) [m]",
+        description="touch the ball with the left pad",
+    )
+
+    def add_objects(self, spec):
+        body = spec.worldbody.add_body(name="ball", pos=[-0.15, 0.5, TABLE_TOP_Z + BALL_RADIUS])
+        body.add_freejoint(name="ball_joint")
+        body.mass, body.ipos, body.inertia, body.explicitinertial = 0.1, [0, 0, 0], [4e-5] * 3, True
+        body.add_geom(
+            name="ball",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[BALL_RADIUS, 0, 0],
+            contype=OBJECT_BIT,
+            conaffinity=OBJECT_BIT,
+        )
+
+    def bind(self, model):
+        self.body, self.geom = model.body("ball").id, model.geom("ball").id
+        self.pad = model.geom("left/pad").id
+        self.qadr = model.jnt_qposadr[model.joint("ball_joint").id]
+
+    def reset(self, model, data, rng):
+        mass = float(rng.uniform(*self.info.difficulty))
+        model.body_mass[self.body] = mass
+        data.qpos[self.qadr : self.qadr + 7] = [
+            -0.15 + rng.uniform(-0.02, 0.02),
+            0.5,
+            TABLE_TOP_Z + BALL_RADIUS,
+            1,
+            0,
+            0,
+            0,
+        ]
+        return mass
+
+    def object_state(self, model, data):
+        return data.qpos[self.qadr : self.qadr + 3].copy()
+
+    def success(self, model, data):
+        return any({c.geom1, c.geom2} == {self.geom, self.pad} for c in data.contact[: data.ncon])
+
+    def expert_plan(self, arm, obs, s):
+        ball = obs["object_state"]
+        rot = gripper_rotation(
+            0, torch.tensor(0.0, dtype=torch.float64), torch.tensor(0.2 + s, dtype=torch.float64)
+        )
+        pad = torch.from_numpy(ball - np.array([BALL_RADIUS + PAD_RADIUS - 0.01, 0.0, 0.0]))
+        q0 = torch.from_numpy(arm.home.numpy()[:6])
+        sol, _ = solve_ik(arm, 0, pad - PAD_RADIUS * rot[:, 0], rot, q0)
+        target = arm.home.numpy().copy()
+        target[:6] = sol.numpy()
+        return [(0, obs["qpos"].copy()), (20, target), (30, target)]
+
+
+@pytest.fixture
+def touch_ball_task():
+    TASKS["touch_ball"] = TouchBall
+    yield "touch_ball"
+    TASKS.pop("touch_ball", None)
