@@ -16,11 +16,14 @@ from manidp.errors import FileFormatError
 from manidp.learning.gaussian import (
     check_fit_inputs,
     check_model_dim,
+    check_model_format,
     check_query,
     check_samples,
+    fit_history,
     list_to_tensor,
     log_gaussian,
     require_fitted,
+    restore_fit_history,
     tensor_to_list,
     time_bins,
     time_responsibilities,
@@ -145,9 +148,7 @@ class EuclideanGMM:
             "means": tensor_to_list(self.means_),
             "covariances": tensor_to_list(self.covariances_),
             "reg_diag": tensor_to_list(self.reg_diag_),
-            "n_iter": self.n_iter_,
-            "converged": self.converged_,
-            "log_likelihood_history": self.log_likelihood_history_,
+            **fit_history(self),
         }
 
     def save(self, path: str | Path) -> Path:
@@ -155,15 +156,7 @@ class EuclideanGMM:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "data") -> EuclideanGMM:
-        if not isinstance(data, dict) or data.get("format") != FORMAT:
-            found = data.get("format") if isinstance(data, dict) else type(data).__name__
-            raise FileFormatError(
-                f"{source} is not a EuclideanGMM file (format {found!r}, expected {FORMAT!r})"
-            )
-        if data.get("version") != FORMAT_VERSION:
-            raise FileFormatError(
-                f"{source} has EuclideanGMM format version {data.get('version')}, expected {FORMAT_VERSION}"
-            )
+        check_model_format(data, FORMAT, FORMAT_VERSION, source, "a EuclideanGMM")
         try:
             model = cls(**data["config"])
             k, d = model.n_components, int(data["dim"])
@@ -172,9 +165,7 @@ class EuclideanGMM:
             model.means_ = list_to_tensor(data["means"], "means", (k, size))
             model.covariances_ = list_to_tensor(data["covariances"], "covariances", (k, size, size))
             model.reg_diag_ = list_to_tensor(data["reg_diag"], "reg_diag", (size,))
-            model.n_iter_ = int(data.get("n_iter", 0))
-            model.converged_ = bool(data.get("converged", False))
-            model.log_likelihood_history_ = [float(v) for v in data.get("log_likelihood_history", [])]
+            restore_fit_history(model, data)
         except KeyError as err:
             raise FileFormatError(f"{source} lacks the EuclideanGMM field {err.args[0]!r}") from err
         return model

@@ -7,7 +7,7 @@ from typing import Any
 
 import torch
 
-from manidp.errors import InvalidInputError, NotFittedError, ShapeError
+from manidp.errors import FileFormatError, InvalidInputError, NotFittedError, ShapeError
 from manidp.spd.checks import check_spd
 from manidp.utils.tensor import as_float64, check_finite
 
@@ -97,3 +97,27 @@ def list_to_tensor(value: Any, name: str, shape: tuple[int, ...]) -> torch.Tenso
     if tuple(t.shape) != shape:
         raise ShapeError(f"field {name!r} has shape {tuple(t.shape)}, expected {shape}")
     return t
+
+
+def check_model_format(data: Any, fmt: str, version: int, source: str, what: str) -> None:
+    """Raise FileFormatError unless `data` is a dict with the given format and version."""
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise FileFormatError(f"{source} is not {what} file (format {found!r}, expected {fmt!r})")
+    if data.get("version") != version:
+        raise FileFormatError(f"{source} has {what} format version {data.get('version')}, expected {version}")
+
+
+def fit_history(model: Any) -> dict[str, Any]:
+    """The EM run's record, as saved with a model."""
+    return {
+        "n_iter": model.n_iter_,
+        "converged": model.converged_,
+        "log_likelihood_history": model.log_likelihood_history_,
+    }
+
+
+def restore_fit_history(model: Any, data: dict[str, Any]) -> None:
+    model.n_iter_ = int(data.get("n_iter", 0))
+    model.converged_ = bool(data.get("converged", False))
+    model.log_likelihood_history_ = [float(v) for v in data.get("log_likelihood_history", [])]
