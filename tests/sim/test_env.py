@@ -67,6 +67,12 @@ def test_same_seed_same_trajectory(env):
     assert not np.allclose(a[0], c[0])  # another seed places the box elsewhere
 
 
+def test_box_lifting_success_depends_on_posture(env):
+    _, _, good = _rollout(env, sim.make_expert("box_lifting", posture=0.0, seed=0), seed=0)
+    _, _, steep = _rollout(env, sim.make_expert("box_lifting", posture=1.0, seed=0), seed=0)
+    assert good["success"] and not steep["success"]
+
+
 def test_idle_fails_and_an_expert_succeeds(env, touch_ball_task):
     home = env.arm.home.numpy()
     _, _, idle = _rollout(env, lambda obs: home, seed=0)

@@ -2,9 +2,9 @@
 
 Changes to the shipped model (nothing is copied into the repository):
 - arm actuators torque-limited at an identified ALOHA model's values (`TORQUE_LIMITS`);
-- a capsule pad at each end-effector site (radius `PAD_RADIUS`, axis along the gripper's y,
-  horizontal at any pitch), the hands' contact with task objects, so that the contact
-  geometry does not change with the gripper's pitch;
+- a flat palm pad (8 x 6 cm plate, its face `PAD_RADIUS` in front of the end-effector site) on
+  each gripper, the hands' contact with task objects: flush with a vertical face when the
+  gripper is level, on an edge when it is pitched;
 - task objects collide with pads and the table only (collision bit 2), not with fingers or links;
 - the table collides through a flat box at z = 0 (the mesh's convex hull is not flat);
 - physics step 0.002 s, shadows and multisampling off for fast offscreen rendering;
@@ -19,8 +19,9 @@ import numpy as np
 from manidp.robot.aloha import ARM_JOINTS, EE_SITES, SIDES, TORQUE_LIMITS, aloha_spec
 
 TIMESTEP = 0.002
-PAD_RADIUS = 0.018
-PAD_HALF_LENGTH = 0.04
+PAD_RADIUS = 0.018  # m: the pad's centre line is this far in front of the site, its face twice as far
+PAD_HALF_WIDTH = 0.04
+PAD_HALF_HEIGHT = 0.03
 TABLE_TOP_Z = 0.0
 OBJECT_BIT = 2  # contype/conaffinity bit shared by task objects, pads and the table
 CAMERAS = ("top", "angle", "left_pillar", "right_pillar", "front_close")
@@ -71,10 +72,9 @@ def build_scene_spec() -> mujoco.MjSpec:
         site = next(s for s in body.sites if s.name == site_name)
         pad = body.add_geom(
             name=f"{side}/pad",
-            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-            size=[PAD_RADIUS, PAD_HALF_LENGTH, 0],
-            pos=site.pos + np.array([PAD_RADIUS, 0.0, 0.0]),
-            quat=[np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0],  # capsule axis along the gripper's y
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[PAD_RADIUS / 2, PAD_HALF_WIDTH, PAD_HALF_HEIGHT],
+            pos=site.pos + np.array([1.5 * PAD_RADIUS, 0.0, 0.0]),  # face 2 PAD_RADIUS in front of the site
             rgba=[0.9, 0.6, 0.2, 1.0],
             contype=OBJECT_BIT,
             conaffinity=OBJECT_BIT,

@@ -1,14 +1,15 @@
 """Box lifting (symmetric, BAM): both hands squeeze a heavy, slippery box from its sides and lift it.
 
-The box (30 cm wide between the hands, 40 cm tall) stands on the table; the hands press its faces
-0.30 m in front of the arms' first joints and 0.28 m above the table, where the torque-limited
-arms' static force capacity along x (the line between the bases, their reach direction) falls
-from about 600-790 N with a near-horizontal gripper to 220-260 N with a steeply pitched one.
-Each hand must press with at least m g / (2 mu); the mass m is the hidden difficulty.
-
-STATUS: not yet a valid benchmark task. With the force-commanded squeeze of `expert_plan` the
-box slips and tilts during the lift at every posture (see the README); the parameters below are
-the current state of that tuning, not a validated design.
+The box (30 cm wide between the hands, 40 cm tall) stands on the table; the hands' flat palm pads
+press its faces 0.30 m in front of the arms' first joints and 0.34 m above the table, where the
+torque-limited arms' static force capacity along x (the line between the bases, their reach
+direction) falls from about 550-670 N with level grippers to 210-240 N with steeply pitched ones
+(pitch 1.0-1.4 rad). Each hand must press with at least m g / (2 mu), 260-360 N for the box's
+mass m of 8-11 kg (the hidden difficulty) and mu = 0.15. The expert commands its squeeze as a
+force (servo setpoints offset by Kp^-1 J^T f), so with a steep pitch the torque limits cut the
+squeeze below what friction needs and the box stays down; with the torque limits raised tenfold
+the steep expert lifts it too. At intermediate pitch (0.2-0.9 rad) the palms touch the faces on
+an edge and the box tilts out of the grip: that range is neither compatible nor incompatible.
 """
 
 from __future__ import annotations
@@ -22,13 +23,16 @@ from manidp.sim.scene import ARM_KP, OBJECT_BIT, PAD_RADIUS, TABLE_TOP_Z
 from manidp.sim.tasks.base import Task, TaskInfo
 
 HALF_SIZE = np.array([0.151, 0.06, 0.20])  # m, box half extents (x between the hands)
-GRASP_Z = 0.28  # m above the table: where the expert presses the faces
+GRASP_Z = 0.34  # m above the table: where the expert presses the faces
 FRICTION = 0.15
 LIFT_HEIGHT = 0.06  # m above its start for success
-PITCH_RANGE = (0.0, 1.4)  # rad: gripper pitch of the expert at posture 0 (compatible) and 1
-SQUEEZE_FORCE = 450.0  # N: the expert's commanded squeeze per hand (needed: m g / (2 mu))
+# gripper pitch (rad) of the expert as a function of the posture s in [0, 1], piecewise linear:
+# level hands (flush palms, high force capacity along x) for s <= 0.25, steep ones for s >= 0.75
+POSTURE_KNOTS = (0.0, 0.25, 0.75, 1.0)
+PITCH_KNOTS = (-0.05, 0.12, 1.0, 1.4)
+SQUEEZE_FORCE = 420.0  # N: the expert's commanded squeeze per hand (needed: m g / (2 mu), 262-360 N)
 HOLD_FORCE = 30.0  # N: the expert's commanded upward force per hand
-LIFT = 0.08  # m: how far the expert lifts
+LIFT = 0.09  # m: how far the expert lifts (the box creeps about 1 cm in the pads)
 REST_Z = TABLE_TOP_Z + HALF_SIZE[2]
 
 
@@ -40,7 +44,7 @@ class BoxLifting(Task):
         directions=((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
         kinds=("force", "force"),
         episode_steps=80,
-        difficulty=(9.0, 12.0),
+        difficulty=(8.0, 11.0),
         difficulty_name="box mass [kg]",
         object_state="box position (3) [m] and orientation quaternion w, x, y, z (4)",
         description="squeeze the box between both hands along x and lift it by 6 cm",
@@ -98,7 +102,7 @@ class BoxLifting(Task):
         wrench f = (inward SQUEEZE_FORCE, 0, HOLD_FORCE up), until the torque limits cut them.
         """
         centre = obs["object_state"][:3]
-        pitch = PITCH_RANGE[0] + s * (PITCH_RANGE[1] - PITCH_RANGE[0])
+        pitch = float(np.interp(s, POSTURE_KNOTS, PITCH_KNOTS))
         home = arm.home.numpy()
         bases = (arm.chain.base @ arm.chain.fixed[:, 0])[:, :3, 3].numpy()  # first joint of each arm
         kp_inv = 1.0 / torch.tensor(ARM_KP, dtype=torch.float64)
