@@ -1,7 +1,7 @@
 """The MuJoCo bimanual benchmark: environment, tasks and scripted experts.
 
-Work in progress (see the README): the environment and the box-lifting task exist; plate wiping,
-plug removal, demonstration recording and task validation are still to come.
+Work in progress (see the README): the environment, the box-lifting task, demonstration
+recording, task validation and replays exist; plate wiping and plug removal are still to come.
 """
 
 import gymnasium as gym
