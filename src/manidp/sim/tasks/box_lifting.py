@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 import torch
 
-from manidp.sim.ik import gripper_rotation, solve_ik
+from manidp.sim.ik import place_hand
 from manidp.sim.scene import ARM_KP, OBJECT_BIT, PAD_RADIUS, TABLE_TOP_Z
 from manidp.sim.tasks.base import Task, TaskInfo
 
@@ -104,8 +104,6 @@ class BoxLifting(Task):
         centre = obs["object_state"][:3]
         pitch = float(np.interp(s, POSTURE_KNOTS, PITCH_KNOTS))
         home = arm.home.numpy()
-        bases = (arm.chain.base @ arm.chain.fixed[:, 0])[:, :3, 3].numpy()  # first joint of each arm
-        kp_inv = 1.0 / torch.tensor(ARM_KP, dtype=torch.float64)
         out = [(0, obs["qpos"].copy())]
         q_prev = [torch.from_numpy(home[:6]), torch.from_numpy(home[7:13])]
         waypoints = (
@@ -117,24 +115,12 @@ class BoxLifting(Task):
         for step, gap, lift, press in waypoints:
             q = home.copy()
             for side, sign in ((0, -1.0), (1, 1.0)):
-                offset = np.array([sign * (HALF_SIZE[0] + PAD_RADIUS + gap), 0.0, GRASP_Z - REST_Z + lift])
-                pad = centre + offset
-                rel = pad - bases[side]
-                yaw = torch.tensor(
-                    np.arctan2(rel[1], rel[0]) - (0.0 if side == 0 else np.pi), dtype=torch.float64
+                pad = centre + np.array(
+                    [sign * (HALF_SIZE[0] + PAD_RADIUS + gap), 0.0, GRASP_Z - REST_Z + lift]
                 )
-                rot = gripper_rotation(side, yaw, torch.tensor(pitch, dtype=torch.float64))
-                site = torch.from_numpy(pad) - PAD_RADIUS * rot[:, 0]
-                sol, _ = solve_ik(arm, side, site, rot, q_prev[side])
-                q_prev[side] = sol
-                if press:
-                    zeros = torch.zeros(6, dtype=torch.float64)
-                    jac = arm.jacobians(torch.cat([sol, zeros] if side == 0 else [zeros, sol]))[side]
-                    wrench = torch.tensor(
-                        [-sign * SQUEEZE_FORCE, 0.0, HOLD_FORCE, 0, 0, 0], dtype=torch.float64
-                    )
-                    sol = sol + kp_inv * (jac.T @ wrench)
-                q[7 * side : 7 * side + 6] = sol.numpy()
+                wrench = np.array([-sign * SQUEEZE_FORCE, 0.0, HOLD_FORCE, 0, 0, 0]) if press else None
+                q_prev[side] = place_hand(arm, side, pad, pitch, q_prev[side], PAD_RADIUS, wrench, ARM_KP)
+                q[7 * side : 7 * side + 6] = q_prev[side].numpy()
             q[6] = q[13] = 0.0
             out.append((step, q))
         return out
