@@ -100,3 +100,13 @@ def test_unknown_task_and_camera():
         sim.make("box_lifting", cameras=("ceiling",))
     with pytest.raises(InvalidInputError, match="posture must"):
         sim.make_expert("box_lifting", posture=1.5)
+
+
+def test_plug_removal_environment():
+    env = sim.make("plug_removal")
+    obs, info = env.reset(seed=2)
+    assert env.observation_space.contains(obs) and obs["object_state"].shape == (7,)
+    np.testing.assert_allclose(obs["bme"], env.arm.brm(obs["qpos"]).numpy())
+    lo, hi = env.task.info.difficulty
+    assert lo <= info["difficulty"] <= hi and not info["success"]
+    env.close()

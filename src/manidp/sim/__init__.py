@@ -10,7 +10,7 @@ from manidp.sim.env import BimanualEnv
 from manidp.sim.experts import make_expert
 from manidp.sim.tasks import TASKS
 
-GYM_IDS = {"box_lifting": "manidp/BoxLifting-v0"}
+GYM_IDS = {"box_lifting": "manidp/BoxLifting-v0", "plug_removal": "manidp/PlugRemoval-v0"}
 for _task, _id in GYM_IDS.items():
     if _id not in gym.registry:
         gym.register(id=_id, entry_point="manidp.sim.env:BimanualEnv", kwargs={"task": _task})

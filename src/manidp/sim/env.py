@@ -178,7 +178,10 @@ class BimanualEnv(gym.Env):
             self.np_random = np.random.default_rng(seed)
         mujoco.mj_resetData(self.model, self.data)
         home = self.arm.home.numpy()
-        arm_home = np.concatenate([home[:6], home[7:13]])
+        start = self.task.initial_arm_qpos(self.arm, self.np_random)
+        arm_home = (
+            np.concatenate([home[:6], home[7:13]]) if start is None else np.asarray(start, dtype=np.float64)
+        )
         self.data.qpos[self._arm_qadr] = arm_home
         self.data.qpos[self._finger_qadr] = [gripper_to_fingers(home[6]), gripper_to_fingers(home[13])]
         self._difficulty = self.task.reset(self.model, self.data, self.np_random)

@@ -3,7 +3,8 @@ success test, randomisation and episode length."""
 
 from manidp.sim.tasks.base import Task, TaskInfo
 from manidp.sim.tasks.box_lifting import BoxLifting
+from manidp.sim.tasks.plug_removal import PlugRemoval
 
-TASKS: dict[str, type[Task]] = {"box_lifting": BoxLifting}
+TASKS: dict[str, type[Task]] = {"box_lifting": BoxLifting, "plug_removal": PlugRemoval}
 
-__all__ = ["TASKS", "BoxLifting", "Task", "TaskInfo"]
+__all__ = ["TASKS", "BoxLifting", "PlugRemoval", "Task", "TaskInfo"]

@@ -56,6 +56,10 @@ class Task(ABC):
     def success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         """Success test from the simulator's state."""
 
+    def initial_arm_qpos(self, arm, rng: np.random.Generator) -> np.ndarray | None:
+        """Start posture of the 12 arm joints (left, right), or None for the robot's home posture."""
+        return None
+
     def physics_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Called after every physics step (e.g. to accumulate wiping)."""
         return None

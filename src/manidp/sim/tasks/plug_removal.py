@@ -1,0 +1,176 @@
+"""Plug removal (asymmetric, BRM): the left hand holds a power strip, the right pulls a plug out of it.
+
+The strip is held rigidly by the left gripper (a body attached to it). The plug sits on a slide
+joint in the strip's far end, along the strip (the world x axis, toward the right arm), held by
+friction loss: the holding force, 540-660 N, is the hidden difficulty. The right pad grasps the
+plug when it touches its end (a stiff weld activated at the touching pose, so the grasp itself
+does not slip) and must pull it 3 cm out against the holding force. The expert commands the pull
+as a force through its position servos, so the right arm's torque-limited force capacity toward
+its own base decides. Measured on seed 0: a level right gripper pulls the plug 4-5 cm out at
+520-700 N; pitched by 1.0 rad it manages 2.3 cm at 520 N and none at 620 N; by 1.2 rad or more,
+nothing at 300 N. The bimanual coordination enters through the left arm, which must hold the strip
+against the same force.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import torch
+
+from manidp.sim.ik import place_hand
+from manidp.sim.scene import ARM_KP, OBJECT_BIT, PAD_RADIUS
+from manidp.sim.tasks.base import Task, TaskInfo
+
+STRIP_HALF = np.array([0.13, 0.04, 0.025])  # m
+PLUG_HALF = np.array([0.03, 0.025, 0.02])  # m
+PULL_OUT = 0.03  # m of slide travel for success
+HOLD_AT = np.array([-0.17, 0.5, 0.30])  # m, world: left pad centre when holding
+PULL_FORCE = 460.0  # N, the expert's commanded pull
+POSTURE_KNOTS = (0.0, 0.25, 0.75, 1.0)
+PITCH_KNOTS = (-0.05, 0.12, 1.0, 1.4)  # rad, the right gripper's pitch
+
+
+class PlugRemoval(Task):
+    info = TaskInfo(
+        name="plug_removal",
+        coordination="asymmetric",
+        representation="brm",
+        directions=((1.0, 0.0, 0.0),),
+        kinds=("force",),
+        episode_steps=70,
+        difficulty=(540.0, 660.0),
+        difficulty_name="plug holding force [N]",
+        object_state="plug position (3) [m], plug slide travel (1) [m], strip end position (3) [m]",
+        description="hold the strip with the left hand, grasp the plug with the right and pull it 3 cm out",
+    )
+
+    def add_objects(self, spec: mujoco.MjSpec) -> None:
+        grip = spec.body("vx300s_left/gripper_link")
+        site = next(s for s in grip.sites if s.name == "left/ee")
+        strip_centre = site.pos + np.array([2 * PAD_RADIUS + STRIP_HALF[0], 0.0, 0.0])
+        strip = grip.add_body(name="strip", pos=strip_centre)
+        strip.add_geom(
+            name="strip",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=STRIP_HALF,
+            rgba=[0.9, 0.9, 0.85, 1],
+            contype=OBJECT_BIT,
+            conaffinity=OBJECT_BIT,
+            mass=0.3,
+        )
+        strip.add_site(name="strip_end", pos=[STRIP_HALF[0], 0.0, 0.0], size=[0.005, 0, 0])
+        plug = strip.add_body(name="plug", pos=[STRIP_HALF[0] + PLUG_HALF[0] - 0.01, 0.0, 0.0])
+        slide = plug.add_joint(
+            name="plug_slide",
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=[1, 0, 0],
+            range=[0.0, 0.06],
+            frictionloss=300.0,
+            damping=20.0,
+        )
+        slide.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+        plug.mass, plug.ipos, plug.inertia, plug.explicitinertial = 1.0, [0, 0, 0], [1e-3] * 3, True
+        plug.add_geom(
+            name="plug",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=PLUG_HALF,
+            rgba=[0.2, 0.2, 0.2, 1],
+            contype=OBJECT_BIT,
+            conaffinity=OBJECT_BIT,
+            condim=4,
+            friction=[1.0, 0.02, 0.001],
+        )
+        spec.add_equality(
+            name="right_grasp",
+            type=mujoco.mjtEq.mjEQ_WELD,
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            name1="vx300s_right/gripper_link",
+            name2="plug",
+            active=False,
+            # direct stiffness and damping: the default time-constant form scales with the
+            # light plug's mass and would let the grasp stretch by metres under 400 N
+            solref=[-3.0e4, -400.0],
+        )
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        self.plug_body = model.body("plug").id
+        self.plug_geom = model.geom("plug").id
+        self.pad = model.geom("right/pad").id
+        self.grip = model.body("vx300s_right/gripper_link").id
+        joint = model.joint("plug_slide").id
+        self.qadr, self.dof = model.jnt_qposadr[joint], model.jnt_dofadr[joint]
+        self.weld = model.equality("right_grasp").id
+        self.strip_end = model.site("strip_end").id
+
+    def initial_arm_qpos(self, arm, rng: np.random.Generator) -> np.ndarray:
+        home = arm.home.numpy()
+        hold_at = HOLD_AT + np.array([0.0, rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02)])
+        left = place_hand(arm, 0, hold_at, 0.0, torch.from_numpy(home[:6]), PAD_RADIUS)
+        return np.concatenate([left.numpy(), home[7:13]])
+
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> float:
+        force = float(rng.uniform(*self.info.difficulty))
+        model.dof_frictionloss[self.dof] = force
+        data.eq_active[self.weld] = 0
+        data.qpos[self.qadr] = 0.0
+        return force
+
+    def physics_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        if data.eq_active[self.weld]:
+            return
+        for c in data.contact[: data.ncon]:
+            if {c.geom1, c.geom2} == {self.plug_geom, self.pad}:
+                # grasp: weld the plug to the gripper at their current relative pose
+                r1, r2 = data.xmat[self.grip].reshape(3, 3), data.xmat[self.plug_body].reshape(3, 3)
+                rel_pos = r1.T @ (data.xpos[self.plug_body] - data.xpos[self.grip])
+                rel_quat = np.zeros(4)
+                mujoco.mju_mat2Quat(rel_quat, (r1.T @ r2).reshape(-1))
+                model.eq_data[self.weld, 0:3] = 0.0
+                model.eq_data[self.weld, 3:6] = rel_pos
+                model.eq_data[self.weld, 6:10] = rel_quat
+                model.eq_data[self.weld, 10] = 1.0
+                data.eq_active[self.weld] = 1
+                return
+
+    def object_state(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        return np.concatenate(
+            [data.xpos[self.plug_body], [data.qpos[self.qadr]], data.site_xpos[self.strip_end]]
+        )
+
+    def success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        return bool(data.qpos[self.qadr] > PULL_OUT)
+
+    def expert_plan(self, arm, obs, s: float) -> list[tuple[int, np.ndarray]]:
+        """Left: hold still (resisting the pull). Right: approach the plug's end, touch (grasp), pull 6 cm."""
+        pitch = float(np.interp(s, POSTURE_KNOTS, PITCH_KNOTS))
+        q0 = obs["qpos"].copy()
+        plug = obs["object_state"][:3]
+        end = plug + np.array(
+            [PLUG_HALF[0] + PAD_RADIUS, 0.0, 0.0]
+        )  # right pad centre touching the plug's end
+        home = arm.home.numpy()
+        left_pose = arm.fk(torch.from_numpy(q0))[0].numpy()
+        hold_at = left_pose[:3, 3] + PAD_RADIUS * left_pose[:3, 0]  # where the left pad is now
+        left_hold = place_hand(
+            arm,
+            0,
+            hold_at,
+            0.0,
+            torch.from_numpy(q0[:6]),
+            PAD_RADIUS,
+            np.array([-PULL_FORCE, 0, 0, 0, 0, 0]),
+            ARM_KP,
+        )
+        q_prev = torch.from_numpy(home[7:13])
+        out = [(0, q0)]
+        for step, dx, pull in ((20, 0.04, False), (30, -0.005, False), (55, 0.06, True), (70, 0.06, True)):
+            wrench = np.array([PULL_FORCE, 0, 0, 0, 0, 0]) if pull else None
+            q_prev = place_hand(
+                arm, 1, end + np.array([dx, 0.0, 0.0]), pitch, q_prev, PAD_RADIUS, wrench, ARM_KP
+            )
+            q = q0.copy()
+            q[:6] = left_hold.numpy() if pull else q0[:6]
+            q[7:13] = q_prev.numpy()
+            out.append((step, q))
+        return out
