@@ -110,3 +110,14 @@ def test_plug_removal_environment():
     lo, hi = env.task.info.difficulty
     assert lo <= info["difficulty"] <= hi and not info["success"]
     env.close()
+
+
+def test_plate_wiping_cleans_only_under_force_and_motion():
+    env = sim.make("plate_wiping")
+    obs, info = env.reset(seed=3)
+    assert obs["object_state"][3] == 0.0 and not info["success"]
+    home_hold = obs["qpos"].copy()
+    for _ in range(20):  # holding still: nothing is cleaned
+        obs, _, _, _, info = env.step(home_hold)
+    assert obs["object_state"][3] == 0.0
+    env.close()

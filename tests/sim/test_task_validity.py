@@ -34,3 +34,14 @@ def test_plug_removal_quick():
 @pytest.mark.slow
 def test_plug_removal_on_50_seeds():
     _check(validate_task(ValidationConfig("plug_removal", episodes=50, replays=10), progress=False), 0.9, 0.5)
+
+
+def test_plate_wiping_quick():
+    _check(
+        validate_task(ValidationConfig("plate_wiping", episodes=3, replays=2), progress=False), 2 / 3, 1 / 3
+    )
+
+
+@pytest.mark.slow
+def test_plate_wiping_on_50_seeds():
+    _check(validate_task(ValidationConfig("plate_wiping", episodes=50, replays=10), progress=False), 0.9, 0.5)

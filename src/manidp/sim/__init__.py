@@ -1,7 +1,7 @@
 """The MuJoCo bimanual benchmark: environment, tasks and scripted experts.
 
-Work in progress (see the README): the environment, the box-lifting task, demonstration
-recording, task validation and replays exist; plate wiping and plug removal are still to come.
+Part 1 of the benchmark: the environment, box lifting, plate wiping and plug removal, scripted
+experts, demonstration recording, task validation and replays (see the README for their status).
 """
 
 import gymnasium as gym
@@ -10,7 +10,11 @@ from manidp.sim.env import BimanualEnv
 from manidp.sim.experts import make_expert
 from manidp.sim.tasks import TASKS
 
-GYM_IDS = {"box_lifting": "manidp/BoxLifting-v0", "plug_removal": "manidp/PlugRemoval-v0"}
+GYM_IDS = {
+    "box_lifting": "manidp/BoxLifting-v0",
+    "plate_wiping": "manidp/PlateWiping-v0",
+    "plug_removal": "manidp/PlugRemoval-v0",
+}
 for _task, _id in GYM_IDS.items():
     if _id not in gym.registry:
         gym.register(id=_id, entry_point="manidp.sim.env:BimanualEnv", kwargs={"task": _task})

@@ -3,8 +3,13 @@ success test, randomisation and episode length."""
 
 from manidp.sim.tasks.base import Task, TaskInfo
 from manidp.sim.tasks.box_lifting import BoxLifting
+from manidp.sim.tasks.plate_wiping import PlateWiping
 from manidp.sim.tasks.plug_removal import PlugRemoval
 
-TASKS: dict[str, type[Task]] = {"box_lifting": BoxLifting, "plug_removal": PlugRemoval}
+TASKS: dict[str, type[Task]] = {
+    "box_lifting": BoxLifting,
+    "plate_wiping": PlateWiping,
+    "plug_removal": PlugRemoval,
+}
 
-__all__ = ["TASKS", "BoxLifting", "PlugRemoval", "Task", "TaskInfo"]
+__all__ = ["TASKS", "BoxLifting", "PlateWiping", "PlugRemoval", "Task", "TaskInfo"]
