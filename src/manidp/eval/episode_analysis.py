@@ -22,15 +22,10 @@ from manidp.robot import DualArm
 from manidp.utils.io import write_json_atomic, write_text_atomic
 from manidp.viz.episode import plot_eigenvalues_and_condition, plot_ellipsoids_along_path
 
-ROBOTS = ("aloha", "nova2_xtrainer")
-
 
 def load_robot(name: str) -> DualArm:
-    if name == "aloha":
-        return DualArm.aloha()
-    if name == "nova2_xtrainer":
-        return DualArm.nova2_xtrainer()
-    raise ValueError(f"robot must be one of {ROBOTS}, got {name!r}")
+    """A built-in robot by name (see `DualArm.named`)."""
+    return DualArm.named(name)
 
 
 @dataclass

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     import mujoco
 
 Weights = Any | Literal["speed_limits"] | None
+ROBOTS = ("aloha", "nova2_xtrainer")
 
 
 @dataclass
@@ -234,6 +235,15 @@ class DualArm:
         return brm(self.relative_jacobian(q), weights, block=block)
 
     # ---------------------------------------------------------- constructors
+    @classmethod
+    def named(cls, name: str) -> DualArm:
+        """A built-in robot by name: one of `ROBOTS`."""
+        if name == "aloha":
+            return cls.aloha()
+        if name == "nova2_xtrainer":
+            return cls.nova2_xtrainer()
+        raise ValueError(f"robot must be one of {ROBOTS}, got {name!r}")
+
     @classmethod
     def aloha(cls) -> DualArm:
         """ALOHA: two ViperX 300s arms from the gym-aloha MJCF, end-effector sites between the fingers."""

@@ -1,0 +1,139 @@
+"""Training windows over a folder of HDF5 episodes in the ALOHA layout.
+
+Each sample is one window of `horizon` consecutive steps of an episode, as in Chi et al.'s
+sequence sampler: windows start from `n_obs_steps - 1` steps before the episode's first step to
+`n_action_steps - 1` steps past its last full window, and indices outside the episode repeat the
+first or last step (edge padding). A sample holds the first `n_obs_steps` observations of the
+window and all `horizon` actions.
+
+Episodes are split into training and validation sets by episode (never by window), with a seed.
+Files without `/observations/bme` get it computed from `/observations/qpos` with `manidp.robot`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+import torch
+
+from manidp.errors import FileFormatError, InvalidInputError
+from manidp.robot.dual_arm import DualArm
+from manidp.spd.functions import logm
+from manidp.spd.mandel import mandel
+
+OBS_KEYS = ("qpos", "bme_log", "object_state")
+
+
+@dataclass
+class Episode:
+    """Arrays of one episode (T steps): qpos, action (T, 14), object_state (T, k), bme (T, 3, 3)."""
+
+    path: Path
+    qpos: np.ndarray
+    action: np.ndarray
+    object_state: np.ndarray
+    bme: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.action)
+
+
+def bme_features(bme: np.ndarray) -> np.ndarray:
+    """The BME observation: Mandel vector of its matrix log at identity, (..., 3, 3) -> (..., 6)."""
+    return mandel(logm(torch.as_tensor(bme, dtype=torch.float64))).numpy()
+
+
+def load_episode(path: str | Path, robot: str | None = None, kind: str = "bam") -> Episode:
+    """Read one episode; `robot` (e.g. "aloha") is needed only when the file lacks /observations/bme."""
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            missing = [k for k in ("/observations/qpos", "/action") if k not in f]
+            if missing:
+                raise FileFormatError(f"{path} lacks the dataset(s) {missing} (ALOHA layout expected)")
+            qpos = np.asarray(f["/observations/qpos"], dtype=np.float64)
+            action = np.asarray(f["/action"], dtype=np.float64)
+            obj_key = "/observations/object_state"
+            obj = np.asarray(f[obj_key], dtype=np.float64) if obj_key in f else np.zeros((len(qpos), 0))
+            bme = np.asarray(f["/observations/bme"], dtype=np.float64) if "/observations/bme" in f else None
+    except OSError as err:
+        raise FileFormatError(f"{path} is not a readable HDF5 file ({err})") from err
+    if len(qpos) != len(action) or len(obj) != len(qpos):
+        raise FileFormatError(f"{path}: qpos, action and object_state have different lengths")
+    if bme is None:
+        if robot is None:
+            raise FileFormatError(f"{path} has no /observations/bme; pass robot= to compute it from qpos")
+        arm = DualArm.named(robot)
+        q = torch.from_numpy(qpos)
+        bme = (arm.bam(q) if kind == "bam" else arm.brm(q)).numpy()
+    return Episode(path, qpos, action, obj, bme)
+
+
+class EpisodeWindows(torch.utils.data.Dataset):
+    """Windows over episodes: items are dicts of float32 tensors
+    obs/qpos (n_obs, 14), obs/bme_log (n_obs, 6), obs/object_state (n_obs, k), action (horizon, 14)."""
+
+    def __init__(
+        self, episodes: list[Episode], horizon: int = 16, n_obs_steps: int = 2, n_action_steps: int = 8
+    ) -> None:
+        if not episodes:
+            raise InvalidInputError("no episodes given")
+        if not 1 <= n_obs_steps <= horizon or not 1 <= n_action_steps <= horizon:
+            raise InvalidInputError(
+                f"need 1 <= n_obs_steps, n_action_steps <= horizon, got {n_obs_steps}, "
+                f"{n_action_steps}, {horizon}"
+            )
+        self.episodes, self.horizon, self.n_obs = episodes, horizon, n_obs_steps
+        pad_before, pad_after = n_obs_steps - 1, n_action_steps - 1
+        self.index: list[tuple[int, int]] = []
+        for e, ep in enumerate(episodes):
+            last = len(ep) - horizon + pad_after
+            self.index += [(e, start) for start in range(-pad_before, max(last, -pad_before) + 1)]
+        self.features = [
+            {
+                "qpos": ep.qpos,
+                "bme_log": bme_features(ep.bme),
+                "object_state": ep.object_state,
+                "action": ep.action,
+            }
+            for ep in episodes
+        ]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def window(self, e: int, start: int) -> np.ndarray:
+        return np.clip(np.arange(start, start + self.horizon), 0, len(self.episodes[e]) - 1)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        e, start = self.index[i]
+        idx = self.window(e, start)
+        f = self.features[e]
+        item = {f"obs/{k}": torch.as_tensor(f[k][idx[: self.n_obs]], dtype=torch.float32) for k in OBS_KEYS}
+        item["action"] = torch.as_tensor(f["action"][idx], dtype=torch.float32)
+        return item
+
+
+def episode_files(folder: str | Path) -> list[Path]:
+    files = sorted(Path(folder).glob("*.hdf5"))
+    if not files:
+        raise FileFormatError(f"no .hdf5 episodes in {folder}")
+    return files
+
+
+def split_episodes(
+    files: list[Path], val_fraction: float = 0.1, seed: int = 0
+) -> tuple[list[Path], list[Path]]:
+    """Deterministic split by episode: (train, validation); validation gets at least one episode when
+    there are two or more."""
+    if not 0.0 <= val_fraction < 1.0:
+        raise InvalidInputError(f"val_fraction must lie in [0, 1), got {val_fraction}")
+    order = np.random.default_rng(seed).permutation(len(files))
+    at_least = 1 if len(files) > 1 and val_fraction > 0 else 0
+    n_val = min(len(files) - 1, max(at_least, round(val_fraction * len(files))))
+    val = sorted(files[i] for i in order[:n_val])
+    train = sorted(files[i] for i in order[n_val:])
+    return train, val
