@@ -1,0 +1,54 @@
+"""Typed configuration of the diffusion policy (Chi et al.), with the paper's and a CPU preset."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+PRESETS: dict[str, tuple[int, ...]] = {"cpu": (64, 128, 256), "paper": (256, 512, 1024)}
+
+
+@dataclass
+class DiffusionConfig:
+    """Horizons in control steps (10 Hz); observation features are the state observations of DESIGN."""
+
+    action_dim: int = 14
+    obs_dims: dict[str, int] = field(default_factory=lambda: {"qpos": 14, "bme_log": 6, "object_state": 0})
+    horizon: int = 16
+    n_obs_steps: int = 2
+    n_action_steps: int = 8
+    down_dims: tuple[int, ...] = PRESETS["cpu"]
+    kernel_size: int = 5
+    n_groups: int = 8
+    step_embed_dim: int = 128
+    num_train_timesteps: int = 100
+    num_inference_steps: int = 10
+    beta_schedule: str = "squaredcos_cap_v2"
+    prediction_type: str = "epsilon"
+    clip_sample: bool = True
+
+    @classmethod
+    def preset(cls, name: str, **kwargs: Any) -> DiffusionConfig:
+        if name not in PRESETS:
+            raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {name!r}")
+        return cls(down_dims=PRESETS[name], **kwargs)
+
+    @property
+    def obs_feature_dim(self) -> int:
+        return sum(self.obs_dims.values()) * self.n_obs_steps
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["down_dims"] = list(self.down_dims)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DiffusionConfig:
+        known = set(cls.__dataclass_fields__)
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown diffusion config field(s) {sorted(unknown)}")
+        d = dict(d)
+        if "down_dims" in d:
+            d["down_dims"] = tuple(d["down_dims"])
+        return cls(**d)

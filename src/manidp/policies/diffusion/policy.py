@@ -1,0 +1,201 @@
+"""The diffusion policy (Chi et al.): DDPM training, DDIM sampling of action chunks, normalisation
+inside the policy, an observation history and an action queue for closed-loop control.
+
+Observations are the state features of DESIGN per observation step: qpos (14), the BME as the
+Mandel vector of its log at identity (6) and the task's object state, each min/max-normalised,
+concatenated over the `n_obs_steps` most recent steps into the FiLM condition of the UNet.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from diffusers import DDIMScheduler, DDPMScheduler
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from manidp.data.dataset import OBS_KEYS, bme_features
+from manidp.data.normalizer import MinMaxNormalizer
+from manidp.errors import FileFormatError, ShapeError
+from manidp.policies.diffusion.config import DiffusionConfig
+from manidp.policies.diffusion.unet import ConditionalUnet1D
+from manidp.utils.io import atomic_path, write_json_atomic
+
+CONFIG_FILE, WEIGHTS_FILE = "config.json", "model.safetensors"
+POLICY_TYPE = "manidp.diffusion"
+
+
+class DiffusionPolicy(nn.Module):
+    """Batches use the keys of `manidp.data.EpisodeWindows`: obs/<key> (B, n_obs, dim) and
+    action (B, horizon, 14)."""
+
+    def __init__(self, config: DiffusionConfig, normalizers: dict[str, MinMaxNormalizer]) -> None:
+        super().__init__()
+        missing = {"action", *(k for k, d in config.obs_dims.items() if d > 0)} - set(normalizers)
+        if missing:
+            raise ValueError(f"normalizers missing for {sorted(missing)}")
+        self.config, self.normalizers = config, normalizers
+        self.model = ConditionalUnet1D(
+            config.action_dim,
+            config.obs_feature_dim,
+            config.down_dims,
+            config.kernel_size,
+            config.n_groups,
+            config.step_embed_dim,
+        )
+        kwargs = dict(
+            num_train_timesteps=config.num_train_timesteps,
+            beta_schedule=config.beta_schedule,
+            prediction_type=config.prediction_type,
+            clip_sample=config.clip_sample,
+        )
+        self.train_scheduler = DDPMScheduler(**kwargs)
+        self.sample_scheduler = DDIMScheduler(**kwargs)
+        self.reset()
+
+    # ------------------------------------------------------------------ data
+    @staticmethod
+    def fit_normalizers(dataset) -> dict[str, MinMaxNormalizer]:
+        """Min/max statistics of every observation key and of the actions over a dataset's episodes."""
+        feats = dataset.features
+        out = {
+            k: MinMaxNormalizer.fit(np.concatenate([f[k] for f in feats]))
+            for k in OBS_KEYS
+            if np.concatenate([f[k] for f in feats]).shape[-1] > 0
+        }
+        out["action"] = MinMaxNormalizer.fit(np.concatenate([f["action"] for f in feats]))
+        return out
+
+    def _condition(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        parts = []
+        for key, dim in self.config.obs_dims.items():
+            if dim == 0:
+                continue
+            x = obs[f"obs/{key}"]
+            if x.shape[-1] != dim or x.shape[-2] != self.config.n_obs_steps:
+                raise ShapeError(
+                    f"obs/{key} must be (B, {self.config.n_obs_steps}, {dim}), got {tuple(x.shape)}"
+                )
+            parts.append(self.normalizers[key].normalize(x.float()))
+        return torch.cat(parts, dim=-1).flatten(1)
+
+    # -------------------------------------------------------------- training
+    def compute_loss(
+        self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """DDPM epsilon-prediction MSE on normalised actions."""
+        actions = self.normalizers["action"].normalize(batch["action"].float())
+        noise = torch.randn(actions.shape, generator=generator, device=actions.device)
+        t = torch.randint(
+            0,
+            self.config.num_train_timesteps,
+            (actions.shape[0],),
+            generator=generator,
+            device=actions.device,
+        )
+        noisy = self.train_scheduler.add_noise(actions, noise, t)
+        return nn.functional.mse_loss(self.model(noisy, t, self._condition(batch)), noise)
+
+    # -------------------------------------------------------------- sampling
+    @torch.no_grad()
+    def sample_normalized(
+        self, obs: dict[str, torch.Tensor], generator: torch.Generator | None = None, step_hook=None
+    ) -> torch.Tensor:
+        """DDIM sampling of normalised action chunks (B, horizon, action_dim). `step_hook(x_prev, x_t, t)`
+        may modify each denoising step's result (manipulability guidance plugs in here)."""
+        cond = self._condition(obs)
+        b = cond.shape[0]
+        x = torch.randn(
+            (b, self.config.horizon, self.config.action_dim), generator=generator, device=cond.device
+        )
+        self.sample_scheduler.set_timesteps(self.config.num_inference_steps)
+        for t in self.sample_scheduler.timesteps:
+            eps = self.model(x, t.reshape(1).to(cond.device), cond)
+            x_prev = self.sample_scheduler.step(eps, t, x).prev_sample
+            x = step_hook(x_prev, x, t, eps) if step_hook is not None else x_prev
+        return x
+
+    def predict_action_chunk(
+        self, obs: dict[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """Un-normalised action chunk (B, horizon, action_dim)."""
+        return self.normalizers["action"].unnormalize(self.sample_normalized(obs, generator))
+
+    # ------------------------------------------------------- closed loop
+    def reset(self) -> None:
+        """Forget the observation history and the queued actions (call at every episode start)."""
+        self._history: deque[dict[str, np.ndarray]] = deque(maxlen=self.config.n_obs_steps)
+        self._queue: deque[np.ndarray] = deque()
+
+    def observation_features(self, obs: dict[str, Any]) -> dict[str, np.ndarray]:
+        """Environment observation (qpos, bme, object_state) -> the policy's per-step features."""
+        return {
+            "qpos": np.asarray(obs["qpos"], dtype=np.float64),
+            "bme_log": bme_features(obs["bme"]),
+            "object_state": np.asarray(obs.get("object_state", np.zeros(0)), dtype=np.float64),
+        }
+
+    def select_action(self, obs: dict[str, Any], generator: torch.Generator | None = None) -> np.ndarray:
+        """One action (14,) for the current observation; a new chunk is sampled every n_action_steps."""
+        feats = self.observation_features(obs)
+        self._history.append(feats)
+        while len(self._history) < self.config.n_obs_steps:
+            self._history.appendleft(feats)  # edge padding at the episode start, as in training
+        if not self._queue:
+            batch = {
+                f"obs/{k}": torch.as_tensor(np.stack([h[k] for h in self._history]))[None].float()
+                for k in OBS_KEYS
+            }
+            chunk = self.predict_action_chunk(batch, generator)[0].cpu().numpy()
+            start = self.config.n_obs_steps - 1  # the window starts at the oldest observation
+            self._queue.extend(chunk[start : start + self.config.n_action_steps])
+        return self._queue.popleft().astype(np.float64)
+
+    # ----------------------------------------------------------- persistence
+    def save_pretrained(self, folder: str | Path) -> Path:
+        """config.json (config, normaliser statistics, type) + model.safetensors (weights); atomic writes."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_path(folder / WEIGHTS_FILE) as tmp:
+            save_file(
+                {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}, str(tmp)
+            )
+        write_json_atomic(
+            folder / CONFIG_FILE,
+            {
+                "type": POLICY_TYPE,
+                "config": self.config.to_dict(),
+                "normalizers": {k: n.to_dict() for k, n in self.normalizers.items()},
+            },
+        )
+        return folder
+
+    @classmethod
+    def from_pretrained(cls, folder: str | Path) -> DiffusionPolicy:
+        folder = Path(folder)
+        for name in (CONFIG_FILE, WEIGHTS_FILE):
+            if not (folder / name).exists():
+                raise FileFormatError(f"{folder} has no {name}; expected a folder written by save_pretrained")
+        meta = json.loads((folder / CONFIG_FILE).read_text())
+        if meta.get("type") != POLICY_TYPE:
+            raise FileFormatError(f"{folder} holds a {meta.get('type')!r} policy, expected {POLICY_TYPE!r}")
+        policy = cls(
+            DiffusionConfig.from_dict(meta["config"]),
+            {k: MinMaxNormalizer.from_dict(v) for k, v in meta["normalizers"].items()},
+        )
+        weights = load_file(str(folder / WEIGHTS_FILE))
+        expected = policy.model.state_dict()
+        bad = [k for k in expected if k not in weights or weights[k].shape != expected[k].shape]
+        extra = [k for k in weights if k not in expected]
+        if bad or extra:
+            raise FileFormatError(
+                f"{folder}: the weights do not match its config (e.g. {(bad or extra)[0]!r}); "
+                "was model.safetensors written with another config?"
+            )
+        policy.model.load_state_dict(weights)
+        return policy
