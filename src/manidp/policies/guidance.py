@@ -1,0 +1,121 @@
+"""Manipulability-guided sampling (ManiDP, Algorithm 1 of the paper).
+
+At each denoising step t -> t_prev the objective G_B(A) = sum_k d^2(B(q_k), B_hat(t_k)) is
+evaluated on the step's mean A = mu (the deterministic DDIM update, i.e. the previous sample before
+noise), through the action un-normaliser and the robot's kinematics only (not the UNet); with
+g = grad_A log p = -grad_A G_B the guided mean is
+
+    variant "mean":  mu + lambda * Sigma * g, Sigma = the DDPM posterior variance of the same step
+                     pair, (1 - abar_prev) / (1 - abar_t) * (1 - abar_t / abar_prev) (DDIM's own
+                     variance is 0 for eta = 0);
+    variant "eps":   the DDIM step recomputed with eps - sqrt(1 - abar_t) * lambda * g, g taken at
+                     the step's predicted clean sample (Dhariwal & Nichol's form for DDIM).
+
+g is clipped by value (the authors' implementation) or by norm before scaling. q_k are the arm
+joints of the un-normalised action k; B is BAM or BRM; B_hat(t_k) is the SPD-GMR profile at the
+time of step k: t_k = (episode_step - n_obs_steps + 1 + k) * dt seconds, clamped to the profile's
+time range (the phase of the step along the demonstrations).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from manidp.data.normalizer import MinMaxNormalizer
+from manidp.learning.spd_gmm import SPDGMM
+from manidp.manipulability.cost import manipulability_cost
+from manidp.robot.dual_arm import DualArm
+from manidp.spd.riemann import DistanceReference
+
+VARIANTS = ("mean", "eps")
+CLIPS = ("value", "norm", None)
+
+
+@dataclass
+class GuidanceConfig:
+    scale: float = 1.0
+    variant: str = "mean"
+    clip: str | None = "value"
+    clip_value: float = 1.0
+    kind: str = "bam"
+    dt: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if self.clip not in CLIPS:
+            raise ValueError(f"clip must be one of {CLIPS}, got {self.clip!r}")
+        if self.kind not in ("bam", "brm"):
+            raise ValueError(f"kind must be 'bam' or 'brm', got {self.kind!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class ManipulabilityGuidance:
+    """G_B, its gradient and the per-step hook for `DiffusionPolicy.sample_normalized`."""
+
+    def __init__(
+        self,
+        arm: DualArm,
+        profile: SPDGMM,
+        action_normalizer: MinMaxNormalizer,
+        config: GuidanceConfig,
+        horizon: int,
+        n_obs_steps: int,
+    ) -> None:
+        self.arm, self.profile, self.norm, self.config = arm, profile, action_normalizer, config
+        self.horizon, self.n_obs = horizon, n_obs_steps
+        mu = profile.time_means_
+        sd = profile.covariances_[:, 0, 0].sqrt()
+        self.t_range = (float((mu - 2 * sd).min().clamp_min(0.0)), float((mu + 2 * sd).max()))
+        self.reference: DistanceReference | None = None
+
+    def prepare(self, episode_step: int) -> None:
+        """Targets B_hat(t_k) of the chunk about to be sampled at `episode_step` (control steps)."""
+        k = np.arange(self.horizon) + episode_step - self.n_obs + 1
+        t = np.clip(k * self.config.dt, *self.t_range)
+        self.reference = DistanceReference(self.profile.regress(t)[0], validate=False)
+
+    def cost(self, actions_normalized: torch.Tensor) -> torch.Tensor:
+        """G_B per sample: (B, horizon, 14) normalised actions -> (B,), differentiable."""
+        if self.reference is None:
+            raise RuntimeError("call prepare(episode_step) before sampling with guidance")
+        q = self.norm.unnormalize(actions_normalized.double())
+        return manipulability_cost(self.arm, q, self.reference, kind=self.config.kind).sum(-1)
+
+    def gradient(self, actions_normalized: torch.Tensor) -> torch.Tensor:
+        """g = -grad G_B, clipped as configured: (B, horizon, 14)."""
+        with torch.enable_grad():  # sampling runs under no_grad
+            a = actions_normalized.detach().double().requires_grad_()
+            (grad,) = torch.autograd.grad(self.cost(a).sum(), a)
+        g = -grad
+        if self.config.clip == "value":
+            g = g.clamp(-self.config.clip_value, self.config.clip_value)
+        elif self.config.clip == "norm":
+            norm = g.flatten(1).norm(dim=-1).clamp_min(1e-12)[:, None, None]
+            g = g * torch.clamp(self.config.clip_value / norm, max=1.0)
+        return g.to(actions_normalized.dtype)
+
+    def step_hook(self, scheduler):
+        """The hook for `DiffusionPolicy.sample_normalized(..., step_hook=...)` using `scheduler` (DDIM)."""
+        abar = scheduler.alphas_cumprod
+        stride = scheduler.config.num_train_timesteps // scheduler.num_inference_steps
+
+        def hook(x_prev: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
+            t = int(t)
+            a_t = abar[t]
+            a_prev = abar[t - stride] if t - stride >= 0 else scheduler.final_alpha_cumprod
+            lam = self.config.scale
+            if self.config.variant == "mean":
+                sigma = (1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)
+                return x_prev + lam * float(sigma) * self.gradient(x_prev)
+            x0 = (x_t - (1 - a_t).sqrt() * eps) / a_t.sqrt()
+            shifted = eps - (1 - a_t).sqrt() * lam * self.gradient(x0.clamp(-1, 1))
+            return scheduler.step(shifted, t, x_t).prev_sample
+
+        return hook

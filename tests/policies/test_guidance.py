@@ -1,0 +1,65 @@
+import numpy as np
+import pytest
+import torch
+
+from manidp.learning import SPDGMM
+from manidp.policies.guidance import GuidanceConfig, ManipulabilityGuidance
+from manidp.robot import DualArm
+from tests.policies.test_diffusion import _batch, _obs, _policy, dataset  # noqa: F401 (fixture)
+
+
+@pytest.fixture(scope="module")
+def profile(dataset):  # noqa: F811
+    """An SPD-GMR profile of the episodes' BAM shifted towards rounder ellipsoids: guidance has work."""
+    eps = dataset.episodes
+    t = np.concatenate([np.arange(len(e)) * 0.1 for e in eps])
+    x = np.concatenate([e.bme for e in eps]) + 0.02 * np.eye(3)
+    return SPDGMM(3).fit(t, x)
+
+
+def _guidance(dataset, profile, **kw):  # noqa: F811
+    policy = _policy(dataset)
+    g = ManipulabilityGuidance(
+        DualArm.aloha(),
+        profile,
+        policy.normalizers["action"],
+        GuidanceConfig(**kw),
+        policy.config.horizon,
+        policy.config.n_obs_steps,
+    )
+    g.prepare(episode_step=5)
+    return policy, g
+
+
+def test_guidance_gradient_matches_finite_differences(dataset, profile):  # noqa: F811
+    _, g = _guidance(dataset, profile, clip=None)
+    a = 0.3 * torch.randn(1, 16, 14, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    grad = -g.gradient(a)
+    h = 1e-6
+    for k, j in [(0, 0), (3, 2), (9, 8), (15, 11)]:
+        e = torch.zeros_like(a)
+        e[0, k, j] = h
+        fd = (g.cost(a + e) - g.cost(a - e)) / (2 * h)
+        assert float(grad[0, k, j]) == pytest.approx(float(fd), rel=1e-5, abs=1e-7)
+    assert float(grad[0, :, 6].abs().max()) == 0.0  # grippers do not move the ellipsoid
+
+
+@pytest.mark.parametrize("variant", ["mean", "eps"])
+def test_guidance_lowers_the_objective_and_stays_close(dataset, profile, variant):  # noqa: F811
+    policy, g = _guidance(dataset, profile, scale=0.5, variant=variant, clip="value", clip_value=1.0)
+    obs = _obs(_batch(dataset, 4))
+    plain = policy.sample_normalized(obs, torch.Generator().manual_seed(7))
+    guided = policy.sample_normalized(
+        obs, torch.Generator().manual_seed(7), step_hook=g.step_hook(policy.sample_scheduler)
+    )
+    other = policy.sample_normalized(obs, torch.Generator().manual_seed(8))
+    assert float(g.cost(guided).mean()) < 0.9 * float(g.cost(plain).mean())
+    # closer to the unguided sample of the same seed than another seed's sample is
+    assert float((guided - plain).abs().mean()) < 0.6 * float((other - plain).abs().mean())
+
+
+def test_config_is_checked():
+    with pytest.raises(ValueError, match="variant"):
+        GuidanceConfig(variant="magic")
+    with pytest.raises(ValueError, match="clip"):
+        GuidanceConfig(clip="sometimes")
