@@ -73,13 +73,19 @@ class ManipulabilityGuidance:
         mu = profile.time_means_
         sd = profile.covariances_[:, 0, 0].sqrt()
         self.t_range = (float((mu - 2 * sd).min().clamp_min(0.0)), float((mu + 2 * sd).max()))
+        # the profile at every control step of its time range, regressed once: a chunk only indexes it
+        steps = np.arange(int(np.ceil(self.t_range[1] / config.dt)) + 1)
+        self._grid = DistanceReference(
+            profile.regress(np.clip(steps * config.dt, *self.t_range))[0], validate=False
+        )
         self.reference: DistanceReference | None = None
 
     def prepare(self, episode_step: int) -> None:
         """Targets B_hat(t_k) of the chunk about to be sampled at `episode_step` (control steps)."""
         k = np.arange(self.horizon) + episode_step - self.n_obs + 1
         t = np.clip(k * self.config.dt, *self.t_range)
-        self.reference = DistanceReference(self.profile.regress(t)[0], validate=False)
+        idx = np.rint(t / self.config.dt).astype(int).clip(0, len(self._grid.matrix) - 1)
+        self.reference = self._grid[torch.as_tensor(idx)]
 
     def cost(self, actions_normalized: torch.Tensor) -> torch.Tensor:
         """G_B per sample: (B, horizon, 14) normalised actions -> (B,), differentiable."""
@@ -104,9 +110,9 @@ class ManipulabilityGuidance:
     def step_hook(self, scheduler):
         """The hook for `DiffusionPolicy.sample_normalized(..., step_hook=...)` using `scheduler` (DDIM)."""
         abar = scheduler.alphas_cumprod
-        stride = scheduler.config.num_train_timesteps // scheduler.num_inference_steps
 
         def hook(x_prev: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
+            stride = scheduler.config.num_train_timesteps // scheduler.num_inference_steps  # set by sampling
             t = int(t)
             a_t = abar[t]
             a_prev = abar[t - stride] if t - stride >= 0 else scheduler.final_alpha_cumprod

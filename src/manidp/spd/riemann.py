@@ -135,6 +135,18 @@ class DistanceReference:
         self.matrix = _spd(reference, "reference", validate).detach()
         self.chol_inv = torch.linalg.inv(torch.linalg.cholesky(sym(self.matrix)))
 
+    @classmethod
+    def from_factor(cls, matrix: torch.Tensor, chol_inv: torch.Tensor) -> DistanceReference:
+        """A reference from matrices and their inverse Cholesky factors computed earlier (e.g. rows of a
+        reference built once for many targets)."""
+        ref = cls.__new__(cls)
+        ref.matrix, ref.chol_inv = matrix, chol_inv
+        return ref
+
+    def __getitem__(self, index: Any) -> DistanceReference:
+        """The references at `index` of the leading dimensions."""
+        return DistanceReference.from_factor(self.matrix[index], self.chol_inv[index])
+
     def distance_sq(self, b: Any, *, validate: bool = True) -> torch.Tensor:
         """d^2(reference, b) (...,), differentiable in b."""
         b = _spd(b, "b", validate)
