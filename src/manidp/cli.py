@@ -215,6 +215,31 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    from manidp.train import TrainConfig, train
+
+    if args.policy != "dp":
+        raise ManidpError(f"--policy {args.policy!r} is not available yet; 'dp' is")
+    cfg = TrainConfig(
+        data=args.data,
+        out=args.out,
+        preset=args.preset,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        seed=args.seed,
+        robot=args.robot,
+        kind=args.kind,
+        checkpoint_every=args.checkpoint_every,
+    )
+    start = time.perf_counter()
+    train(cfg, resume=args.resume)
+    print(
+        f"trained {cfg.steps} steps in {time.perf_counter() - start:.0f} s; EMA policy in {args.out}/policy, "
+        f"metrics in {args.out}/metrics.jsonl"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="manidp", description="ManiDP: manipulability-aware diffusion policy tools."
@@ -343,6 +368,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=int, default=240, help="image height (default 240)")
     p.add_argument("--width", type=int, default=320, help="image width (default 320)")
     p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser(
+        "train",
+        help="train the diffusion policy on a folder of HDF5 episodes (EMA, checkpoints, resume)",
+        description="AdamW, cosine LR with warm-up, EMA of the weights, validation loss, atomic checkpoints.",
+    )
+    p.add_argument("--data", type=Path, required=True, help="folder of .hdf5 episodes (ALOHA layout)")
+    p.add_argument(
+        "--out", type=Path, required=True, help="output folder (checkpoint/, policy/, metrics.jsonl)"
+    )
+    p.add_argument("--policy", default="dp", help="policy to train (default dp)")
+    p.add_argument("--preset", default="cpu", choices=["cpu", "paper"], help="network size (default cpu)")
+    p.add_argument("--steps", type=int, default=2000, help="optimisation steps (default 2000)")
+    p.add_argument("--batch-size", type=int, default=64, help="batch size (default 64; the paper uses 128)")
+    p.add_argument(
+        "--checkpoint-every", type=int, default=500, help="steps between checkpoints (default 500)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--robot", default=None, help="robot to compute BMEs for files that lack them (e.g. aloha)"
+    )
+    p.add_argument(
+        "--kind", default="bam", choices=["bam", "brm"], help="BME kind for such files (default bam)"
+    )
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint")
+    p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser(
         "demo",

@@ -31,7 +31,7 @@ class DiffusionConfig:
     def preset(cls, name: str, **kwargs: Any) -> DiffusionConfig:
         if name not in PRESETS:
             raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {name!r}")
-        return cls(down_dims=PRESETS[name], **kwargs)
+        return cls(**{"down_dims": PRESETS[name], **kwargs})
 
     @property
     def obs_feature_dim(self) -> int:
