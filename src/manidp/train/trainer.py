@@ -140,7 +140,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Diff
     optimizer = torch.optim.AdamW(policy.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = get_cosine_schedule_with_warmup(optimizer, min(cfg.warmup_steps, cfg.steps // 10), cfg.steps)
     ema = EMAModel(
-        policy.model.parameters(), power=cfg.ema_power, max_value=cfg.ema_max_decay, use_ema_warmup=True
+        policy.model.parameters(), power=cfg.ema_power, decay=cfg.ema_max_decay, use_ema_warmup=True
     )
     start = 0
     if state is not None:
