@@ -34,6 +34,8 @@ demo: venv
 bench: venv
 	$(PY) benchmarks/spd_ops.py
 	$(PY) benchmarks/manipulability.py
+	$(PY) benchmarks/guidance_latency.py
+	$(PY) benchmarks/sim_speed.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache
