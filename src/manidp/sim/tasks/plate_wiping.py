@@ -19,6 +19,7 @@ import torch
 from manidp.sim.ik import place_hand
 from manidp.sim.scene import ARM_KP, OBJECT_BIT, PAD_RADIUS
 from manidp.sim.tasks.base import Task, TaskInfo
+from manidp.sim.tasks.left_hold import HeldByLeftHand
 
 HANDLE_HALF = np.array([0.15, 0.02, 0.02])  # m
 PLATE_HALF = np.array([0.01, 0.15, 0.10])  # m: thin along x, the face is y-z
@@ -26,7 +27,6 @@ CELLS = (4, 2)  # columns along y, rows along z
 PATCH_HALF = np.array([0.10, 0.04])  # m, y and z half extents of the dirt patch
 MIN_SPEED = 0.02  # m/s sliding speed for cleaning
 CLEAN_FRACTION = 0.75
-HOLD_AT = np.array([-0.17, 0.5, 0.30])  # m, world: left pad centre when holding
 PRESS_FORCE = 450.0  # N, the expert's commanded press
 STROKE = 0.09  # m, half amplitude of the wiping strokes along y
 POSTURE_KNOTS = (0.0, 0.25, 0.75, 1.0)
@@ -35,7 +35,7 @@ DIRT_RGBA = np.array([0.45, 0.3, 0.1, 1.0])
 CLEAN_RGBA = np.array([0.9, 0.95, 1.0, 1.0])
 
 
-class PlateWiping(Task):
+class PlateWiping(HeldByLeftHand, Task):
     info = TaskInfo(
         name="plate_wiping",
         coordination="asymmetric",
@@ -106,12 +106,6 @@ class PlateWiping(Task):
         self.cleaned = np.zeros(CELLS, dtype=bool)
         self.threshold = self.info.difficulty[0]
 
-    def initial_arm_qpos(self, arm, rng: np.random.Generator) -> np.ndarray:
-        home = arm.home.numpy()
-        hold_at = HOLD_AT + np.array([0.0, rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02)])
-        left = place_hand(arm, 0, hold_at, 0.0, torch.from_numpy(home[:6]), PAD_RADIUS)
-        return np.concatenate([left.numpy(), home[7:13]])
-
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> float:
         self.threshold = float(rng.uniform(*self.info.difficulty))
         self.cleaned[:] = False
@@ -161,18 +155,7 @@ class PlateWiping(Task):
         q0 = obs["qpos"].copy()
         face = obs["object_state"][:3]
         home = arm.home.numpy()
-        left_pose = arm.fk(torch.from_numpy(q0))[0].numpy()
-        hold_at = left_pose[:3, 3] + PAD_RADIUS * left_pose[:3, 0]
-        left_hold = place_hand(
-            arm,
-            0,
-            hold_at,
-            0.0,
-            torch.from_numpy(q0[:6]),
-            PAD_RADIUS,
-            np.array([PRESS_FORCE, 0, 0, 0, 0, 0]),
-            ARM_KP,
-        )
+        left_hold = self.left_hold_setpoint(arm, q0, np.array([PRESS_FORCE, 0, 0, 0, 0, 0]))
         q_prev = torch.from_numpy(home[7:13])
         out = [(0, q0)]
         touch = face + np.array([PAD_RADIUS, 0.0, 0.0])  # right pad centre touching the face
@@ -189,7 +172,7 @@ class PlateWiping(Task):
             target = touch + np.array([gap, y, 0.0])
             q_prev = place_hand(arm, 1, target, pitch, q_prev, PAD_RADIUS, wrench, ARM_KP)
             q = q0.copy()
-            q[:6] = left_hold.numpy()
+            q[:6] = left_hold
             q[7:13] = q_prev.numpy()
             out.append((step, q))
         return out

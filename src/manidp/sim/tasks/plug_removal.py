@@ -21,17 +21,17 @@ import torch
 from manidp.sim.ik import place_hand
 from manidp.sim.scene import ARM_KP, OBJECT_BIT, PAD_RADIUS
 from manidp.sim.tasks.base import Task, TaskInfo
+from manidp.sim.tasks.left_hold import HeldByLeftHand
 
 STRIP_HALF = np.array([0.13, 0.04, 0.025])  # m
 PLUG_HALF = np.array([0.03, 0.025, 0.02])  # m
 PULL_OUT = 0.03  # m of slide travel for success
-HOLD_AT = np.array([-0.17, 0.5, 0.30])  # m, world: left pad centre when holding
 PULL_FORCE = 460.0  # N, the expert's commanded pull
 POSTURE_KNOTS = (0.0, 0.25, 0.75, 1.0)
 PITCH_KNOTS = (-0.05, 0.12, 1.0, 1.4)  # rad, the right gripper's pitch
 
 
-class PlugRemoval(Task):
+class PlugRemoval(HeldByLeftHand, Task):
     info = TaskInfo(
         name="plug_removal",
         coordination="asymmetric",
@@ -103,12 +103,6 @@ class PlugRemoval(Task):
         self.weld = model.equality("right_grasp").id
         self.strip_end = model.site("strip_end").id
 
-    def initial_arm_qpos(self, arm, rng: np.random.Generator) -> np.ndarray:
-        home = arm.home.numpy()
-        hold_at = HOLD_AT + np.array([0.0, rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02)])
-        left = place_hand(arm, 0, hold_at, 0.0, torch.from_numpy(home[:6]), PAD_RADIUS)
-        return np.concatenate([left.numpy(), home[7:13]])
-
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> float:
         force = float(rng.uniform(*self.info.difficulty))
         model.dof_frictionloss[self.dof] = force
@@ -150,18 +144,7 @@ class PlugRemoval(Task):
             [PLUG_HALF[0] + PAD_RADIUS, 0.0, 0.0]
         )  # right pad centre touching the plug's end
         home = arm.home.numpy()
-        left_pose = arm.fk(torch.from_numpy(q0))[0].numpy()
-        hold_at = left_pose[:3, 3] + PAD_RADIUS * left_pose[:3, 0]  # where the left pad is now
-        left_hold = place_hand(
-            arm,
-            0,
-            hold_at,
-            0.0,
-            torch.from_numpy(q0[:6]),
-            PAD_RADIUS,
-            np.array([-PULL_FORCE, 0, 0, 0, 0, 0]),
-            ARM_KP,
-        )
+        left_hold = self.left_hold_setpoint(arm, q0, np.array([-PULL_FORCE, 0, 0, 0, 0, 0]))
         q_prev = torch.from_numpy(home[7:13])
         out = [(0, q0)]
         for step, dx, pull in ((20, 0.04, False), (30, -0.005, False), (55, 0.06, True), (70, 0.06, True)):
@@ -170,7 +153,7 @@ class PlugRemoval(Task):
                 arm, 1, end + np.array([dx, 0.0, 0.0]), pitch, q_prev, PAD_RADIUS, wrench, ARM_KP
             )
             q = q0.copy()
-            q[:6] = left_hold.numpy() if pull else q0[:6]
+            q[:6] = left_hold if pull else q0[:6]
             q[7:13] = q_prev.numpy()
             out.append((step, q))
         return out
