@@ -217,9 +217,15 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from manidp.train import TrainConfig, train
+    from manidp.train.trainer import make_accelerator
 
-    if args.policy != "dp":
-        raise ManidpError(f"--policy {args.policy!r} is not available yet; 'dp' is")
+    if args.policy not in ("dp", "manidp"):
+        raise ManidpError(f"--policy must be 'dp' or 'manidp', got {args.policy!r}")
+    if args.policy == "manidp" and args.profile is None:
+        raise ManidpError("--policy manidp needs --profile FILE (the SPD-GMR profile from `manidp fit-bme`)")
+    overrides = {}
+    if args.down_dims:
+        overrides["down_dims"] = tuple(int(v) for v in args.down_dims.split(","))
     cfg = TrainConfig(
         data=args.data,
         out=args.out,
@@ -230,12 +236,28 @@ def _cmd_train(args: argparse.Namespace) -> int:
         robot=args.robot,
         kind=args.kind,
         checkpoint_every=args.checkpoint_every,
+        log_every=args.log_every,
+        warmup_steps=args.warmup_steps,
+        policy_overrides=overrides,
     )
+    accelerator = make_accelerator()
     start = time.perf_counter()
-    train(cfg, resume=args.resume)
+    policy = train(cfg, resume=args.resume, accelerator=accelerator)
+    if not accelerator.is_main_process:
+        return 0
+    if args.policy == "manidp":
+        from manidp.learning import SPDGMM
+        from manidp.policies.guidance import GuidanceConfig
+        from manidp.policies.manidp import ManiDPPolicy
+
+        profile = SPDGMM.load(args.profile)
+        robot = args.robot or profile.metadata.get("robot") or "aloha"
+        guidance = GuidanceConfig(scale=args.scale, kind=profile.metadata.get("kind", args.kind))
+        ManiDPPolicy.from_diffusion(policy, profile, robot, guidance).save_pretrained(args.out / "policy")
     print(
-        f"trained {cfg.steps} steps in {time.perf_counter() - start:.0f} s; EMA policy in {args.out}/policy, "
-        f"metrics in {args.out}/metrics.jsonl"
+        f"trained {cfg.steps} steps in {time.perf_counter() - start:.0f} s on {accelerator.num_processes} "
+        f"process(es); {'ManiDP' if args.policy == 'manidp' else 'DP'} policy (EMA weights) in "
+        f"{args.out}/policy, metrics in {args.out}/metrics.jsonl"
     )
     return 0
 
@@ -378,13 +400,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", type=Path, required=True, help="output folder (checkpoint/, policy/, metrics.jsonl)"
     )
-    p.add_argument("--policy", default="dp", help="policy to train (default dp)")
+    p.add_argument(
+        "--policy",
+        default="dp",
+        choices=["dp", "manidp"],
+        help="dp, or manidp: the same training, saved with --profile and guidance settings (default dp)",
+    )
+    p.add_argument("--profile", type=Path, default=None, help="SPD-GMR profile JSON (for --policy manidp)")
+    p.add_argument("--scale", type=float, default=1.0, help="guidance scale lambda for manidp (default 1)")
     p.add_argument("--preset", default="cpu", choices=["cpu", "paper"], help="network size (default cpu)")
+    p.add_argument("--down-dims", default=None, help="UNet widths overriding the preset, e.g. 32,64")
     p.add_argument("--steps", type=int, default=2000, help="optimisation steps (default 2000)")
-    p.add_argument("--batch-size", type=int, default=64, help="batch size (default 64; the paper uses 128)")
+    p.add_argument(
+        "--batch-size", type=int, default=128, help="global batch size, split over processes (default 128)"
+    )
+    p.add_argument("--warmup-steps", type=int, default=500, help="LR warm-up steps (default 500)")
     p.add_argument(
         "--checkpoint-every", type=int, default=500, help="steps between checkpoints (default 500)"
     )
+    p.add_argument("--log-every", type=int, default=50, help="steps between metrics rows (default 50)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument(
         "--robot", default=None, help="robot to compute BMEs for files that lack them (e.g. aloha)"

@@ -5,7 +5,7 @@ import torch
 
 from manidp import spd
 from manidp.errors import InvalidInputError, ShapeError
-from manidp.manipulability import manipulability_cost, tci
+from manidp.manipulability import manipulability_cost, manipulability_cost_and_grad, tci
 from manidp.robot import DualArm
 from tests.conftest import random_spd
 
@@ -130,3 +130,20 @@ def test_fused_cost_equals_autograd_through_the_ellipsoids(aloha, kind, weighted
     (fused * torch.arange(1.0, 6.0, dtype=torch.float64)).sum().backward()
     (plain * torch.arange(1.0, 6.0, dtype=torch.float64)).sum().backward()
     assert torch.allclose(x1.grad, x2.grad, atol=1e-10)
+
+
+@pytest.mark.parametrize("kind", ["bam", "brm"])
+@pytest.mark.parametrize("width", [14, 12])
+def test_cost_and_grad_without_autograd_equals_autograd(aloha, kind, width):
+    q = _q(4, seed=21)
+    if width == 12:
+        q = q[..., [0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]]  # the arm joints alone
+    target = (aloha.bam(_q(4, seed=22)) if kind == "bam" else aloha.brm(_q(4, seed=22))).detach()
+    x = q.clone().requires_grad_()
+    manipulability_cost(aloha, x, target, kind=kind).sum().backward()
+    value, grad = manipulability_cost_and_grad(aloha, q, target, kind=kind)
+    assert grad.shape == q.shape
+    assert torch.allclose(value, manipulability_cost(aloha, q, target, kind=kind), atol=1e-12)
+    assert torch.allclose(grad, x.grad, atol=1e-10)
+    if width == 14:
+        assert torch.all(grad[..., [6, 13]] == 0)  # grippers do not move the ellipsoid

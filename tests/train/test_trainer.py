@@ -57,10 +57,10 @@ def test_resume_after_an_interruption_gives_the_same_weights(data, tmp_path, mon
     train(_cfg(data, tmp_path / "straight"), progress=False)
     original = trainer_module._step_generator
 
-    def interrupt(seed, step):
+    def interrupt(seed, step, rank=0):
         if step == 8:  # after the checkpoint of step 6
             raise KeyboardInterrupt
-        return original(seed, step)
+        return original(seed, step, rank)
 
     monkeypatch.setattr(trainer_module, "_step_generator", interrupt)
     with pytest.raises(KeyboardInterrupt):

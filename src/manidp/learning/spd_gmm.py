@@ -78,6 +78,7 @@ class SPDGMM:
         self.spd_means_: torch.Tensor | None = None
         self.covariances_: torch.Tensor | None = None
         self.reg_diag_: torch.Tensor | None = None
+        self.metadata: dict[str, Any] = {}  # what the data were (e.g. robot, kind, time unit); saved
         self.n_iter_ = 0
         self.converged_ = False
         self.log_likelihood_history_: list[float] = []
@@ -241,6 +242,7 @@ class SPDGMM:
             "spd_means": tensor_to_list(self.spd_means_),
             "covariances": tensor_to_list(self.covariances_),
             "reg_diag": tensor_to_list(self.reg_diag_),
+            "metadata": self.metadata,
             **fit_history(self),
         }
 
@@ -263,6 +265,7 @@ class SPDGMM:
             model.covariances_ = list_to_tensor(data["covariances"], "covariances", (k, 1 + m, 1 + m))
             model.reg_diag_ = list_to_tensor(data["reg_diag"], "reg_diag", (1 + m,))
             restore_fit_history(model, data)
+            model.metadata = dict(data.get("metadata", {}))
         except KeyError as err:
             raise FileFormatError(f"{source} lacks the SPDGMM field {err.args[0]!r}") from err
         check_spd(model.covariances_, "covariances")

@@ -5,7 +5,7 @@ are implemented next to the kinematics, in `manidp.robot.ellipsoids`, and re-exp
 `manidp.robot.DualArm` computes the same quantities from joint angles.
 """
 
-from manidp.manipulability.cost import manipulability_cost
+from manidp.manipulability.cost import manipulability_cost, manipulability_cost_and_grad
 from manidp.manipulability.metrics import mra
 from manidp.manipulability.tci import tci
 from manidp.robot.ellipsoids import (
@@ -24,6 +24,7 @@ __all__ = [
     "force_ellipsoid",
     "grasp_matrix",
     "manipulability_cost",
+    "manipulability_cost_and_grad",
     "mra",
     "relative_jacobian",
     "tci",

@@ -59,6 +59,36 @@ def manipulability_cost(
     return _FusedCost.apply(arm.arm_joints(q), arm, reference.chol_inv, kind, wd, eps)
 
 
+def manipulability_cost_and_grad(
+    arm: DualArm,
+    q: Any,
+    target: Any,
+    kind: Kind = "bam",
+    w: Any | None = None,
+    eps: float = COST_EPS,
+    validate: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`manipulability_cost` (...) and its gradient in q (..., q's width), without autograd.
+
+    The gradient is zero for the grippers (14-value layout). For the inner loop of guided sampling,
+    where building an autograd graph would cost as much as the cost itself. Diagonal weightings only.
+    """
+    if kind not in ("bam", "brm"):
+        raise ValueError(f"kind must be 'bam' or 'brm', got {kind!r}")
+    reference = (
+        target if isinstance(target, DistanceReference) else DistanceReference(target, validate=validate)
+    )
+    q = torch.as_tensor(q, dtype=torch.float64)
+    value, grad_arm = _cost_and_grad(
+        arm, arm.arm_joints(q), reference.chol_inv, kind, arm._diagonal_weights(w), eps, need_grad=True
+    )
+    grad_arm = grad_arm.flatten(-2)
+    if q.shape[-1] == grad_arm.shape[-1]:
+        return value, grad_arm
+    grad = torch.zeros((*grad_arm.shape[:-1], q.shape[-1]), dtype=grad_arm.dtype)
+    return value, grad.index_copy_(-1, arm._arm_index, grad_arm)
+
+
 def _cost_and_grad(
     arm: DualArm,
     qa: torch.Tensor,

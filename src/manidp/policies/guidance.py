@@ -27,7 +27,7 @@ import torch
 
 from manidp.data.normalizer import MinMaxNormalizer
 from manidp.learning.spd_gmm import SPDGMM
-from manidp.manipulability.cost import manipulability_cost
+from manidp.manipulability.cost import manipulability_cost, manipulability_cost_and_grad
 from manidp.robot.dual_arm import DualArm
 from manidp.spd.riemann import DistanceReference
 
@@ -79,6 +79,10 @@ class ManipulabilityGuidance:
             profile.regress(np.clip(steps * config.dt, *self.t_range))[0], validate=False
         )
         self.reference: DistanceReference | None = None
+        scale, offset, constant = action_normalizer._scale_offset(torch.zeros(1, dtype=torch.float64))
+        if bool(constant[torch.as_tensor(arm._arm_index)].any()):
+            raise ValueError("the action normaliser has constant arm joints; guidance needs their range")
+        self._scale, self._offset = scale, offset
 
     def prepare(self, episode_step: int) -> None:
         """Targets B_hat(t_k) of the chunk about to be sampled at `episode_step` (control steps)."""
@@ -95,11 +99,19 @@ class ManipulabilityGuidance:
         return manipulability_cost(self.arm, q, self.reference, kind=self.config.kind).sum(-1)
 
     def gradient(self, actions_normalized: torch.Tensor) -> torch.Tensor:
-        """g = -grad G_B, clipped as configured: (B, horizon, 14)."""
-        with torch.enable_grad():  # sampling runs under no_grad
-            a = actions_normalized.detach().double().requires_grad_()
-            (grad,) = torch.autograd.grad(self.cost(a).sum(), a)
-        g = -grad
+        """g = -grad G_B, clipped as configured: (B, horizon, 14).
+
+        Computed by hand (the cost's closed-form gradient times the un-normaliser's diagonal
+        Jacobian), not by autograd: this runs at every denoising step.
+        """
+        if self.reference is None:
+            raise RuntimeError("call prepare(episode_step) before sampling with guidance")
+        y = actions_normalized.detach().double()
+        q = (y - self._offset) / self._scale
+        _, grad_q = manipulability_cost_and_grad(
+            self.arm, q, self.reference, kind=self.config.kind, validate=False
+        )
+        g = -grad_q / self._scale
         if self.config.clip == "value":
             g = g.clamp(-self.config.clip_value, self.config.clip_value)
         elif self.config.clip == "norm":

@@ -1,9 +1,13 @@
 """Training the diffusion policy: AdamW, cosine LR with warm-up, EMA of the weights, validation loss,
-atomic periodic checkpoints, resume, a progress bar and metrics.jsonl.
+atomic periodic checkpoints, resume, a progress bar and metrics.jsonl; one process or several (DDP
+through `accelerate launch`, e.g. `accelerate launch --multi_gpu --num_processes 2 -m manidp train ...`,
+which runs over gloo on a CPU machine).
 
 Every random choice of step k (the batch's windows, the noise and the diffusion timesteps) comes
-from generators seeded with (seed, k), so an interrupted run resumed from a checkpoint takes the same
-steps as an uninterrupted one and ends with the same weights.
+from generators seeded with (seed, k) (and the rank, under DDP), so an interrupted run resumed from
+a checkpoint takes the same steps as an uninterrupted one and ends with the same weights. Under DDP
+each of the P processes draws batch_size / P windows and the gradients are averaged, so every rank
+holds the same weights; OUT/ddp.json records a checksum of each rank's weights at the end.
 
     OUT/checkpoint/   model.safetensors, ema.safetensors, optimizer.pt (tensors only, loaded with
                       weights_only=True), state.json (step, LR schedule, config)
@@ -22,6 +26,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from accelerate import Accelerator
 from diffusers.optimization import get_cosine_schedule_with_warmup
 from diffusers.training_utils import EMAModel
 from safetensors.torch import load_file, save_file
@@ -30,6 +35,7 @@ from tqdm.auto import tqdm
 from manidp.data.dataset import EpisodeWindows, episode_files, load_episode, split_episodes
 from manidp.errors import FileFormatError
 from manidp.policies.diffusion import DiffusionConfig, DiffusionPolicy
+from manidp.utils.io import write_json_atomic
 
 
 @dataclass
@@ -38,7 +44,7 @@ class TrainConfig:
     out: Path
     preset: str = "cpu"
     steps: int = 2000
-    batch_size: int = 64
+    batch_size: int = 128
     lr: float = 1e-4
     weight_decay: float = 1e-5
     warmup_steps: int = 500
@@ -64,23 +70,41 @@ def _batch(dataset: EpisodeWindows, size: int, generator: torch.Generator) -> di
     return {k: torch.stack([it[k] for it in items]) for k in items[0]}
 
 
-def _step_generator(seed: int, step: int) -> torch.Generator:
-    return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, step]).generate_state(1)[0]))
+def _step_generator(seed: int, step: int, rank: int = 0) -> torch.Generator:
+    entropy = [seed, step] if rank == 0 else [seed, step, rank]
+    return torch.Generator().manual_seed(int(np.random.SeedSequence(entropy).generate_state(1)[0]))
+
+
+def _weights_checksum(model: torch.nn.Module) -> torch.Tensor:
+    """A position-weighted sum of all weights (float64): equal on two ranks only if the weights are."""
+    total = torch.zeros((), dtype=torch.float64)
+    for p in model.parameters():
+        flat = p.detach().double().flatten().cpu()
+        total += (flat * torch.linspace(1.0, 2.0, flat.numel(), dtype=torch.float64)).sum()
+    return total
 
 
 def _save_checkpoint(
-    folder: Path, policy: DiffusionPolicy, ema: EMAModel, optimizer, scheduler, step: int, cfg: TrainConfig
+    folder: Path,
+    net: torch.nn.Module,
+    policy: DiffusionPolicy,
+    ema: EMAModel,
+    optimizer,
+    scheduler,
+    step: int,
+    cfg: TrainConfig,
 ) -> None:
-    """Write into a temporary folder, then swap it in: a crash never leaves a half checkpoint."""
+    """Write into a temporary folder, then swap it in: a crash never leaves a half checkpoint.
+    `net` is the plain (not DDP-wrapped) UNet."""
     tmp = folder.with_name(folder.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     save_file(
-        {k: v.detach().contiguous() for k, v in policy.model.state_dict().items()},
+        {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()},
         str(tmp / "model.safetensors"),
     )
     save_file(
-        {f"p{i}": p.detach().contiguous() for i, p in enumerate(ema.shadow_params)},
+        {f"p{i}": p.detach().cpu().contiguous() for i, p in enumerate(ema.shadow_params)},
         str(tmp / "ema.safetensors"),
     )
     torch.save(optimizer.state_dict(), tmp / "optimizer.pt")
@@ -113,8 +137,20 @@ def _datasets(cfg: TrainConfig, policy_cfg: DiffusionConfig) -> tuple[EpisodeWin
     )
 
 
-def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> DiffusionPolicy:
-    """Train (or resume) and return the EMA policy, also saved in OUT/policy."""
+def make_accelerator() -> Accelerator:
+    """The process's Accelerator; on a machine without CUDA it must be told to use the CPU, or a
+    multi-process launch is not recognised as distributed (it then runs over gloo)."""
+    return Accelerator(cpu=not torch.cuda.is_available())
+
+
+def train(
+    cfg: TrainConfig, resume: bool = False, progress: bool = True, accelerator: Accelerator | None = None
+) -> DiffusionPolicy:
+    """Train (or resume) and return the EMA policy, also saved in OUT/policy (by the main process)."""
+    accelerator = accelerator or make_accelerator()
+    rank, world, main = accelerator.process_index, accelerator.num_processes, accelerator.is_main_process
+    if cfg.batch_size % world:
+        raise ValueError(f"batch_size {cfg.batch_size} must be divisible by the {world} processes")
     out = Path(cfg.out)
     ckpt = out / "checkpoint"
     state = None
@@ -151,19 +187,28 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Diff
         optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
         scheduler.load_state_dict(state["scheduler"])
         start = int(state["step"])
-    out.mkdir(parents=True, exist_ok=True)
-    metrics = (out / "metrics.jsonl").open("a")
-    bar = tqdm(range(start, cfg.steps), initial=start, total=cfg.steps, desc="train", disable=not progress)
+    net = policy.model.to(accelerator.device)
+    ema.to(accelerator.device)
+    # the LR scheduler stays unwrapped: one step per optimisation step whatever the process count
+    policy.model, optimizer = accelerator.prepare(net, optimizer)
+    device = accelerator.device
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+    metrics = (out / "metrics.jsonl").open("a") if main else None
+    bar = tqdm(
+        range(start, cfg.steps), initial=start, total=cfg.steps, desc="train", disable=not (progress and main)
+    )
+    to_device = lambda b: {k: v.to(device) for k, v in b.items()}  # noqa: E731
     try:
         for step in bar:
-            gen = _step_generator(cfg.seed, step)
-            batch = _batch(train_set, cfg.batch_size, gen)
+            gen = _step_generator(cfg.seed, step, rank)
+            batch = to_device(_batch(train_set, cfg.batch_size // world, gen))
             loss = policy.compute_loss(batch, gen)
             optimizer.zero_grad()
-            loss.backward()
+            accelerator.backward(loss)
             optimizer.step()
             scheduler.step()
-            ema.step(policy.model.parameters())
+            ema.step(net.parameters())
             bar.set_postfix(loss=f"{loss.item():.4f}")
             done = step + 1
             if done % cfg.log_every == 0 or done == cfg.steps:
@@ -172,15 +217,30 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Diff
                     with torch.no_grad():
                         vgen = _step_generator(cfg.seed + 1, 0)
                         row["val_loss"] = policy.compute_loss(
-                            _batch(val_set, cfg.batch_size, vgen), vgen
+                            to_device(_batch(val_set, cfg.batch_size, vgen)), vgen
                         ).item()
-                metrics.write(json.dumps(row) + "\n")
-                metrics.flush()
+                if metrics is not None:
+                    metrics.write(json.dumps(row) + "\n")
+                    metrics.flush()
             if done % cfg.checkpoint_every == 0 or done == cfg.steps:
-                _save_checkpoint(ckpt, policy, ema, optimizer, scheduler, done, cfg)
+                if main:
+                    _save_checkpoint(ckpt, net, policy, ema, optimizer, scheduler, done, cfg)
+                accelerator.wait_for_everyone()
     finally:
-        metrics.close()
+        if metrics is not None:
+            metrics.close()
         bar.close()
-    ema.copy_to(policy.model.parameters())
-    policy.save_pretrained(out / "policy")
+    policy.model = net
+    if world > 1:
+        sums = accelerator.gather(_weights_checksum(net).reshape(1).to(device)).cpu().tolist()
+        if main:
+            write_json_atomic(
+                out / "ddp.json",
+                {"world_size": world, "weights_checksum_per_rank": sums, "identical": len(set(sums)) == 1},
+            )
+    ema.copy_to(net.parameters())
+    policy.to("cpu")
+    if main:
+        policy.save_pretrained(out / "policy")
+    accelerator.wait_for_everyone()
     return policy

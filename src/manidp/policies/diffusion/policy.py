@@ -56,7 +56,10 @@ class DiffusionPolicy(nn.Module):
         )
         self.train_scheduler = DDPMScheduler(**kwargs)
         self.sample_scheduler = DDIMScheduler(**kwargs)
+        self.profile = None  # the task's BME profile, when known (for metrics; ManiDP steers with it)
         self.reset()
+
+    name = "dp"
 
     # ------------------------------------------------------------------ data
     @staticmethod
@@ -90,14 +93,12 @@ class DiffusionPolicy(nn.Module):
     ) -> torch.Tensor:
         """DDPM epsilon-prediction MSE on normalised actions."""
         actions = self.normalizers["action"].normalize(batch["action"].float())
-        noise = torch.randn(actions.shape, generator=generator, device=actions.device)
+        # drawn where the generator lives (CPU generators keep runs reproducible on any device)
+        where = generator.device if generator is not None else actions.device
+        noise = torch.randn(actions.shape, generator=generator, device=where).to(actions.device)
         t = torch.randint(
-            0,
-            self.config.num_train_timesteps,
-            (actions.shape[0],),
-            generator=generator,
-            device=actions.device,
-        )
+            0, self.config.num_train_timesteps, (actions.shape[0],), generator=generator, device=where
+        ).to(actions.device)
         noisy = self.train_scheduler.add_noise(actions, noise, t)
         return nn.functional.mse_loss(self.model(noisy, t, self._condition(batch)), noise)
 
@@ -121,9 +122,13 @@ class DiffusionPolicy(nn.Module):
         return x
 
     def predict_action_chunk(
-        self, obs: dict[str, torch.Tensor], generator: torch.Generator | None = None
+        self,
+        obs: dict[str, torch.Tensor],
+        generator: torch.Generator | None = None,
+        episode_step: int | None = None,
     ) -> torch.Tensor:
-        """Un-normalised action chunk (B, horizon, action_dim)."""
+        """Un-normalised action chunk (B, horizon, action_dim). `episode_step` (control steps since
+        the episode start, of the newest observation) is unused here; guided policies need it."""
         return self.normalizers["action"].unnormalize(self.sample_normalized(obs, generator))
 
     # ------------------------------------------------------- closed loop
@@ -131,6 +136,7 @@ class DiffusionPolicy(nn.Module):
         """Forget the observation history and the queued actions (call at every episode start)."""
         self._history: deque[dict[str, np.ndarray]] = deque(maxlen=self.config.n_obs_steps)
         self._queue: deque[np.ndarray] = deque()
+        self._episode_step = 0
 
     def observation_features(self, obs: dict[str, Any]) -> dict[str, np.ndarray]:
         """Environment observation (qpos, bme, object_state) -> the policy's per-step features."""
@@ -151,12 +157,22 @@ class DiffusionPolicy(nn.Module):
                 f"obs/{k}": torch.as_tensor(np.stack([h[k] for h in self._history]))[None].float()
                 for k in OBS_KEYS
             }
-            chunk = self.predict_action_chunk(batch, generator)[0].cpu().numpy()
+            chunk = self.predict_action_chunk(batch, generator, self._episode_step)[0].cpu().numpy()
             start = self.config.n_obs_steps - 1  # the window starts at the oldest observation
             self._queue.extend(chunk[start : start + self.config.n_action_steps])
+        self._episode_step += 1
         return self._queue.popleft().astype(np.float64)
 
     # ----------------------------------------------------------- persistence
+    def _metadata(self) -> dict[str, Any]:
+        return {
+            "type": self.policy_type,
+            "config": self.config.to_dict(),
+            "normalizers": {k: n.to_dict() for k, n in self.normalizers.items()},
+        }
+
+    policy_type = POLICY_TYPE
+
     def save_pretrained(self, folder: str | Path) -> Path:
         """config.json (config, normaliser statistics, type) + model.safetensors (weights); atomic writes."""
         folder = Path(folder)
@@ -165,28 +181,21 @@ class DiffusionPolicy(nn.Module):
             save_file(
                 {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}, str(tmp)
             )
-        write_json_atomic(
-            folder / CONFIG_FILE,
-            {
-                "type": POLICY_TYPE,
-                "config": self.config.to_dict(),
-                "normalizers": {k: n.to_dict() for k, n in self.normalizers.items()},
-            },
-        )
+        write_json_atomic(folder / CONFIG_FILE, self._metadata())
         return folder
 
     @classmethod
     def from_pretrained(cls, folder: str | Path) -> DiffusionPolicy:
+        meta = read_policy_metadata(folder, expected=cls.policy_type)
+        return cls._build(folder, meta)
+
+    @classmethod
+    def _build(cls, folder: str | Path, meta: dict[str, Any], **kwargs: Any) -> DiffusionPolicy:
         folder = Path(folder)
-        for name in (CONFIG_FILE, WEIGHTS_FILE):
-            if not (folder / name).exists():
-                raise FileFormatError(f"{folder} has no {name}; expected a folder written by save_pretrained")
-        meta = json.loads((folder / CONFIG_FILE).read_text())
-        if meta.get("type") != POLICY_TYPE:
-            raise FileFormatError(f"{folder} holds a {meta.get('type')!r} policy, expected {POLICY_TYPE!r}")
         policy = cls(
             DiffusionConfig.from_dict(meta["config"]),
             {k: MinMaxNormalizer.from_dict(v) for k, v in meta["normalizers"].items()},
+            **kwargs,
         )
         weights = load_file(str(folder / WEIGHTS_FILE))
         expected = policy.model.state_dict()
@@ -199,3 +208,20 @@ class DiffusionPolicy(nn.Module):
             )
         policy.model.load_state_dict(weights)
         return policy
+
+
+def read_policy_metadata(folder: str | Path, expected: str | None = None) -> dict[str, Any]:
+    """config.json of a policy folder, checked for the files every policy folder has."""
+    folder = Path(folder)
+    for name in (CONFIG_FILE, WEIGHTS_FILE):
+        if not (folder / name).exists():
+            raise FileFormatError(f"{folder} has no {name}; expected a folder written by save_pretrained")
+    try:
+        meta = json.loads((folder / CONFIG_FILE).read_text())
+    except json.JSONDecodeError as err:
+        raise FileFormatError(f"{folder / CONFIG_FILE} is not valid JSON ({err})") from err
+    if not isinstance(meta, dict) or "config" not in meta or "normalizers" not in meta:
+        raise FileFormatError(f"{folder / CONFIG_FILE} lacks 'config' / 'normalizers'")
+    if expected is not None and meta.get("type") != expected:
+        raise FileFormatError(f"{folder} holds a {meta.get('type')!r} policy, expected {expected!r}")
+    return meta
