@@ -32,6 +32,8 @@ def _cmd_fit_bme(args: argparse.Namespace) -> int:
     from manidp.eval.profile_metrics import score_reproduction
     from manidp.learning import SPDGMM, EuclideanGMM
 
+    if args.data is not None:
+        return _fit_bme_from_episodes(args)
     demos = load_bme_npz(args.npz)
     cls = SPDGMM if args.method == "spd" else EuclideanGMM
     t_all, x_all = demos.flat()
@@ -60,6 +62,46 @@ def _cmd_fit_bme(args: argparse.Namespace) -> int:
             {"SPD-GMR" if args.method == "spd" else "GMM-GMR": model.regress(grid)[0]},
             args.plot,
             title=f"profile fitted to {args.npz}",
+        )
+        summary["plot"] = str(args.plot)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _fit_bme_from_episodes(args: argparse.Namespace) -> int:
+    from manidp.data.expert_profile import fit_expert_profile, load_profile_demos, reproduction_mra
+
+    if args.method != "spd":
+        raise ManidpError("--data fits the SPD-GMR expert profile; --method euclidean needs --npz")
+    demos = load_profile_demos(args.data, args.robot, args.kind, args.select, args.episodes)
+    model = fit_expert_profile(demos, args.components, args.reg)
+    model.save(args.out)
+    per_demo = reproduction_mra(model, demos)
+    summary = {
+        "model": str(args.out),
+        "kind": args.kind,
+        "robot": args.robot,
+        "episodes": [f.name for f in demos.files],
+        "mean_tci": demos.mean_tci,
+        "n_samples": int(sum(len(t) for t in demos.t)),
+        "em_iterations": model.n_iter_,
+        "converged": model.converged_,
+        "mra_mean": float(np.mean(per_demo)),
+        "mra_std": float(np.std(per_demo)),
+        "mra_per_demo": per_demo,
+    }
+    if args.plot:
+        from manidp.viz import plot_eigenvalue_profiles
+
+        t_pad, x_pad = demos.padded()
+        grid = np.linspace(0.0, float(t_pad.max()), 200)
+        plot_eigenvalue_profiles(
+            t_pad,
+            x_pad,
+            grid,
+            {"SPD-GMR": model.regress(grid)[0]},
+            args.plot,
+            title=f"{args.kind.upper()} profile from {len(demos.files)} episodes of {args.data}",
         )
         summary["plot"] = str(args.plot)
     print(json.dumps(summary, indent=2))
@@ -262,6 +304,43 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from functools import partial
+
+    from manidp.eval import EvalConfig, evaluate_policy
+    from manidp.policies import load_policy
+
+    changes = {k: v for k, v in (("scale", args.scale), ("variant", args.variant)) if v is not None}
+    factory = partial(load_policy, args.policy, guidance=args.guidance, profile=args.profile, **changes)
+    probe = factory()  # fail here, with the folder's own error, before any episode runs
+    label = probe.name if not changes else f"{probe.name}-" + "-".join(f"{k}{v}" for k, v in changes.items())
+    cfg = EvalConfig(
+        task=args.task,
+        episodes=args.episodes,
+        out=args.out,
+        workers=args.workers,
+        video=args.video,
+        camera=args.camera,
+        label=label,
+    )
+    summary = evaluate_policy(factory, cfg)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    tci, dist = summary["tci_mean"], summary.get("bme_distance_mean")
+    print(
+        f"{label} on {args.task}: MSR {summary['msr']:.2f} over {summary['episodes']} episodes, "
+        f"TCI {tci:.3f} ± {summary['tci_std']:.3f}"
+        + (
+            f", BME distance to the profile {dist:.3f} ± {summary['bme_distance_std']:.3f}"
+            if dist is not None
+            else ""
+        )
+        + f"; episodes.jsonl and summary.json in {args.out}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="manidp", description="ManiDP: manipulability-aware diffusion policy tools."
@@ -290,9 +369,24 @@ def build_parser() -> argparse.ArgumentParser:
         "fit-bme",
         help="fit a manipulability profile (SPD-GMM/GMR) to demonstrations",
         description="Fit a time-driven GMM to (t, X) demonstrations and report the MRA of its "
-        "reproduction. Input: an .npz with 't' (N,) or (D, T) and 'X' (..., d, d).",
+        "reproduction. Input: an .npz with 't' (N,) or (D, T) and 'X' (..., d, d), or a folder of "
+        "episodes (--data) whose BMEs over time (t = step / fps) are the demonstrations.",
     )
-    p.add_argument("--npz", type=Path, required=True, help="demonstrations (.npz with keys t and X)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--npz", type=Path, help="demonstrations (.npz with keys t and X)")
+    src.add_argument("--data", type=Path, help="folder of HDF5 episodes (the expert demonstrations)")
+    p.add_argument(
+        "--robot", default=None, help="with --data: compute BMEs from qpos for this robot (e.g. aloha)"
+    )
+    p.add_argument(
+        "--kind", default="bam", choices=["bam", "brm"], help="with --data: BAM or BRM (default bam)"
+    )
+    p.add_argument(
+        "--select",
+        default="best-tci:5",
+        help="with --data: best-tci:K (default best-tci:5, as the paper's five), first:K or all",
+    )
+    p.add_argument("--episodes", nargs="+", default=None, help="with --data: these episode files instead")
     p.add_argument(
         "--method",
         default="spd",
@@ -378,6 +472,35 @@ def build_parser() -> argparse.ArgumentParser:
         "--video", type=Path, default=None, help="also write videos of both experts to this folder"
     )
     p.set_defaults(func=_cmd_validate_task)
+
+    p = sub.add_parser(
+        "eval",
+        help="roll a trained policy out on a task over fixed seeds (MSR, TCI, BME distance)",
+        description="Closed-loop rollouts on seeds 30000, 30001, ...: per-episode JSONL (resumable: "
+        "a rerun skips finished episodes), summary.json, summary.png and optional videos.",
+    )
+    p.add_argument("--task", required=True, help="task name (e.g. box_lifting)")
+    p.add_argument("--policy", type=Path, required=True, help="policy folder (DP or ManiDP, from train)")
+    p.add_argument(
+        "--guidance",
+        choices=["on", "off"],
+        default=None,
+        help="switch manipulability guidance (default: as saved; off = DP from the same weights)",
+    )
+    p.add_argument("--scale", type=float, default=None, help="guidance scale lambda (default: as saved)")
+    p.add_argument("--variant", choices=["mean", "eps"], default=None, help="guidance form (default: saved)")
+    p.add_argument(
+        "--profile", type=Path, default=None, help="SPD-GMR profile JSON to guide a DP folder with"
+    )
+    p.add_argument("--episodes", type=int, default=50, help="seeded episodes (default 50)")
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
+    p.add_argument(
+        "--video", type=int, nargs="?", const=3, default=0, help="record the first N episodes (bare: 3)"
+    )
+    p.add_argument("--camera", default="angle", help="camera of the videos (default angle)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser(
         "render",
