@@ -268,6 +268,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     overrides = {}
     if args.down_dims:
         overrides["down_dims"] = tuple(int(v) for v in args.down_dims.split(","))
+    if args.cameras:
+        overrides["cameras"] = tuple(args.cameras)
     cfg = TrainConfig(
         data=args.data,
         out=args.out,
@@ -533,6 +535,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale", type=float, default=1.0, help="guidance scale lambda for manidp (default 1)")
     p.add_argument("--preset", default="cpu", choices=["cpu", "paper"], help="network size (default cpu)")
     p.add_argument("--down-dims", default=None, help="UNet widths overriding the preset, e.g. 32,64")
+    p.add_argument(
+        "--cameras",
+        nargs="+",
+        default=None,
+        help="cameras the policy sees (ResNet-18 encoders; default none)",
+    )
     p.add_argument("--steps", type=int, default=2000, help="optimisation steps (default 2000)")
     p.add_argument(
         "--batch-size", type=int, default=128, help="global batch size, split over processes (default 128)"

@@ -4,7 +4,7 @@ import torch
 
 from manidp.data import synthetic_joint_trajectory, write_episode
 from manidp.data.dataset import EpisodeWindows, load_episode
-from manidp.errors import FileFormatError
+from manidp.errors import FileFormatError, ShapeError
 from manidp.policies.diffusion import DiffusionConfig, DiffusionPolicy
 from manidp.policies.diffusion.unet import ConditionalUnet1D
 from manidp.robot import DualArm
@@ -103,3 +103,46 @@ def test_save_and_load_round_trip_and_refuse_other_configs(dataset, tmp_path):
         DiffusionPolicy.from_pretrained(tmp_path / "p")
     with pytest.raises(FileFormatError, match=r"no config\.json"):
         DiffusionPolicy.from_pretrained(tmp_path / "missing")
+
+
+CAMERA = dict(
+    cameras=("top",), image_size=(32, 40), vision_width=16, vision_keypoints=4, vision_feature_dim=8
+)
+
+
+@pytest.fixture(scope="module")
+def image_dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("image_eps")
+    arm = DualArm.aloha()
+    q = synthetic_joint_trajectory(arm.home.numpy(), steps=20, seed=3)
+    frames = np.random.default_rng(0).integers(0, 255, size=(20, 32, 40, 3), dtype=np.uint8)
+    extra = {"/observations/bme": arm.bam(torch.from_numpy(q)).numpy(), "/observations/images/top": frames}
+    write_episode(root / "e.hdf5", q, extra=extra)
+    with pytest.raises(FileFormatError, match="cameras are"):
+        load_episode(root / "e.hdf5", cameras=("wrist",))
+    return EpisodeWindows([load_episode(root / "e.hdf5", cameras=("top",))], horizon=16, n_obs_steps=2)
+
+
+def test_camera_policy_trains_its_encoder_samples_and_round_trips(image_dataset, tmp_path):
+    policy = _policy(image_dataset, **CAMERA)
+    batch = _batch(image_dataset, 4)
+    assert batch["obs/images/top"].shape == (4, 2, 32, 40, 3) and batch["obs/images/top"].dtype == torch.uint8
+    loss = policy.compute_loss(batch, torch.Generator().manual_seed(0))
+    loss.backward()
+    enc = [p for n, p in policy.model.named_parameters() if n.startswith("obs_encoder.")]
+    assert enc and all(p.grad is not None and p.grad.abs().sum() > 0 for p in enc[:3])
+    obs = _obs(batch)
+    a = policy.sample_normalized(obs, torch.Generator().manual_seed(1))
+    assert a.shape == (4, 16, 14) and policy.model.training  # sampling restores the mode
+    # centre crop at sampling: the same seed gives the same chunk
+    assert torch.equal(a, policy.sample_normalized(obs, torch.Generator().manual_seed(1)))
+    ep = image_dataset.episodes[0]
+    env_obs = {"qpos": ep.qpos[0], "bme": ep.bme[0], "images": {"top": ep.images["top"][0]}}
+    policy.reset()
+    assert policy.select_action(env_obs).shape == (14,)
+    with pytest.raises(ShapeError, match="camera 'top'"):
+        policy.select_action({"qpos": ep.qpos[0], "bme": ep.bme[0]})
+    loaded = DiffusionPolicy.from_pretrained(policy.save_pretrained(tmp_path / "cam"))
+    assert loaded.config.cameras == ("top",)
+    b = loaded.sample_normalized(obs, torch.Generator().manual_seed(1))
+    assert torch.allclose(a, b, atol=1e-6)

@@ -12,7 +12,7 @@ Files without `/observations/bme` get it computed from `/observations/qpos` with
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
@@ -29,13 +29,15 @@ OBS_KEYS = ("qpos", "bme_log", "object_state")
 
 @dataclass
 class Episode:
-    """Arrays of one episode (T steps): qpos, action (T, 14), object_state (T, k), bme (T, 3, 3)."""
+    """Arrays of one episode (T steps): qpos, action (T, 14), object_state (T, k), bme (T, 3, 3),
+    images: camera -> (T, H, W, 3) uint8 (only the cameras asked for)."""
 
     path: Path
     qpos: np.ndarray
     action: np.ndarray
     object_state: np.ndarray
     bme: np.ndarray
+    images: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.action)
@@ -46,8 +48,11 @@ def bme_features(bme: np.ndarray) -> np.ndarray:
     return mandel(logm(torch.as_tensor(bme, dtype=torch.float64))).numpy()
 
 
-def load_episode(path: str | Path, robot: str | None = None, kind: str = "bam") -> Episode:
-    """Read one episode; `robot` (e.g. "aloha") is needed only when the file lacks /observations/bme."""
+def load_episode(
+    path: str | Path, robot: str | None = None, kind: str = "bam", cameras: tuple[str, ...] = ()
+) -> Episode:
+    """Read one episode; `robot` (e.g. "aloha") is needed only when the file lacks /observations/bme.
+    `cameras` are read from /observations/images/<camera> as raw (T, H, W, 3) uint8 frames."""
     path = Path(path)
     try:
         with h5py.File(path, "r") as f:
@@ -59,6 +64,7 @@ def load_episode(path: str | Path, robot: str | None = None, kind: str = "bam") 
             obj_key = "/observations/object_state"
             obj = np.asarray(f[obj_key], dtype=np.float64) if obj_key in f else np.zeros((len(qpos), 0))
             bme = np.asarray(f["/observations/bme"], dtype=np.float64) if "/observations/bme" in f else None
+            images = {c: _read_images(f, path, c, len(qpos)) for c in cameras}
     except OSError as err:
         raise FileFormatError(f"{path} is not a readable HDF5 file ({err})") from err
     if len(qpos) != len(action) or len(obj) != len(qpos):
@@ -69,12 +75,30 @@ def load_episode(path: str | Path, robot: str | None = None, kind: str = "bam") 
         arm = DualArm.named(robot)
         q = torch.from_numpy(qpos)
         bme = (arm.bam(q) if kind == "bam" else arm.brm(q)).numpy()
-    return Episode(path, qpos, action, obj, bme)
+    return Episode(path, qpos, action, obj, bme, images)
+
+
+def _read_images(f: h5py.File, path: Path, camera: str, steps: int) -> np.ndarray:
+    key = f"/observations/images/{camera}"
+    if key not in f:
+        have = sorted(f["/observations/images"].keys()) if "/observations/images" in f else []
+        raise FileFormatError(f"{path} has no {key}; its cameras are {have}")
+    if f.attrs.get("compress", False):
+        raise FileFormatError(
+            f"{path} stores JPEG-compressed images; raw (T, H, W, 3) uint8 frames are supported"
+        )
+    frames = np.asarray(f[key])
+    if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[-1] != 3 or len(frames) != steps:
+        raise FileFormatError(
+            f"{path}: {key} must be ({steps}, H, W, 3) uint8, got {frames.shape} {frames.dtype}"
+        )
+    return frames
 
 
 class EpisodeWindows(torch.utils.data.Dataset):
     """Windows over episodes: items are dicts of float32 tensors
-    obs/qpos (n_obs, 14), obs/bme_log (n_obs, 6), obs/object_state (n_obs, k), action (horizon, 14)."""
+    obs/qpos (n_obs, 14), obs/bme_log (n_obs, 6), obs/object_state (n_obs, k), action (horizon, 14),
+    and obs/images/<camera> (n_obs, H, W, 3) uint8 for the episodes' loaded cameras."""
 
     def __init__(
         self, episodes: list[Episode], horizon: int = 16, n_obs_steps: int = 2, n_action_steps: int = 8
@@ -113,6 +137,8 @@ class EpisodeWindows(torch.utils.data.Dataset):
         idx = self.window(e, start)
         f = self.features[e]
         item = {f"obs/{k}": torch.as_tensor(f[k][idx[: self.n_obs]], dtype=torch.float32) for k in OBS_KEYS}
+        for cam, frames in self.episodes[e].images.items():
+            item[f"obs/images/{cam}"] = torch.from_numpy(frames[idx[: self.n_obs]])
         item["action"] = torch.as_tensor(f["action"][idx], dtype=torch.float32)
         return item
 

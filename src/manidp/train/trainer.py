@@ -126,7 +126,9 @@ def _save_checkpoint(
 
 def _datasets(cfg: TrainConfig, policy_cfg: DiffusionConfig) -> tuple[EpisodeWindows, EpisodeWindows | None]:
     train_files, val_files = split_episodes(episode_files(cfg.data), cfg.val_fraction, cfg.seed)
-    load = lambda files: [load_episode(f, robot=cfg.robot, kind=cfg.kind) for f in files]  # noqa: E731
+    load = lambda files: [  # noqa: E731
+        load_episode(f, robot=cfg.robot, kind=cfg.kind, cameras=policy_cfg.cameras) for f in files
+    ]
     kw = dict(
         horizon=policy_cfg.horizon,
         n_obs_steps=policy_cfg.n_obs_steps,

@@ -26,6 +26,13 @@ class DiffusionConfig:
     beta_schedule: str = "squaredcos_cap_v2"
     prediction_type: str = "epsilon"
     clip_sample: bool = True
+    # cameras (optional): one ResNet-18 (GroupNorm) + spatial-softmax encoder per camera
+    cameras: tuple[str, ...] = ()
+    image_size: tuple[int, int] = (240, 320)
+    crop_fraction: float = 0.9
+    vision_width: int = 64
+    vision_keypoints: int = 32
+    vision_feature_dim: int = 64
 
     @classmethod
     def preset(cls, name: str, **kwargs: Any) -> DiffusionConfig:
@@ -34,12 +41,18 @@ class DiffusionConfig:
         return cls(**{"down_dims": PRESETS[name], **kwargs})
 
     @property
+    def state_feature_dim(self) -> int:
+        return sum(self.obs_dims.values())
+
+    @property
     def obs_feature_dim(self) -> int:
-        return sum(self.obs_dims.values()) * self.n_obs_steps
+        """Width of the UNet's condition: (state + camera features) x n_obs_steps."""
+        return (self.state_feature_dim + len(self.cameras) * self.vision_feature_dim) * self.n_obs_steps
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        d["down_dims"] = list(self.down_dims)
+        for key in ("down_dims", "cameras", "image_size"):
+            d[key] = list(d[key])
         return d
 
     @classmethod
@@ -49,6 +62,7 @@ class DiffusionConfig:
         if unknown:
             raise ValueError(f"unknown diffusion config field(s) {sorted(unknown)}")
         d = dict(d)
-        if "down_dims" in d:
-            d["down_dims"] = tuple(d["down_dims"])
+        for key in ("down_dims", "cameras", "image_size"):
+            if key in d:
+                d[key] = tuple(d[key])
         return cls(**d)

@@ -23,7 +23,7 @@ from manidp.data.dataset import OBS_KEYS, bme_features
 from manidp.data.normalizer import MinMaxNormalizer
 from manidp.errors import FileFormatError, ShapeError
 from manidp.policies.diffusion.config import DiffusionConfig
-from manidp.policies.diffusion.unet import ConditionalUnet1D
+from manidp.policies.diffusion.network import NoisePredictor
 from manidp.utils.io import atomic_path, write_json_atomic
 
 CONFIG_FILE, WEIGHTS_FILE = "config.json", "model.safetensors"
@@ -40,14 +40,7 @@ class DiffusionPolicy(nn.Module):
         if missing:
             raise ValueError(f"normalizers missing for {sorted(missing)}")
         self.config, self.normalizers = config, normalizers
-        self.model = ConditionalUnet1D(
-            config.action_dim,
-            config.obs_feature_dim,
-            config.down_dims,
-            config.kernel_size,
-            config.n_groups,
-            config.step_embed_dim,
-        )
+        self.model = NoisePredictor(config)
         kwargs = dict(
             num_train_timesteps=config.num_train_timesteps,
             beta_schedule=config.beta_schedule,
@@ -87,6 +80,16 @@ class DiffusionPolicy(nn.Module):
             parts.append(self.normalizers[key].normalize(x.float()))
         return torch.cat(parts, dim=-1).flatten(1)
 
+    def _images(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor] | None:
+        if not self.config.cameras:
+            return None
+        missing = [c for c in self.config.cameras if f"obs/images/{c}" not in obs]
+        if missing:
+            raise ShapeError(
+                f"the observation lacks obs/images/{missing[0]} (cameras {list(self.config.cameras)})"
+            )
+        return {c: obs[f"obs/images/{c}"] for c in self.config.cameras}
+
     # -------------------------------------------------------------- training
     def compute_loss(
         self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
@@ -100,7 +103,9 @@ class DiffusionPolicy(nn.Module):
             0, self.config.num_train_timesteps, (actions.shape[0],), generator=generator, device=where
         ).to(actions.device)
         noisy = self.train_scheduler.add_noise(actions, noise, t)
-        return nn.functional.mse_loss(self.model(noisy, t, self._condition(batch)), noise)
+        images = self._images(batch)
+        extra = {} if images is None else {"images": images, "generator": generator}
+        return nn.functional.mse_loss(self.model(noisy, t, self._condition(batch), **extra), noise)
 
     # -------------------------------------------------------------- sampling
     @torch.no_grad()
@@ -108,8 +113,14 @@ class DiffusionPolicy(nn.Module):
         self, obs: dict[str, torch.Tensor], generator: torch.Generator | None = None, step_hook=None
     ) -> torch.Tensor:
         """DDIM sampling of normalised action chunks (B, horizon, action_dim). `step_hook(x_prev, x_t, t)`
-        may modify each denoising step's result (manipulability guidance plugs in here)."""
-        cond = self._condition(obs)
+        may modify each denoising step's result (manipulability guidance plugs in here).
+        Cameras are encoded once per chunk, centre-cropped (the encoder in eval mode)."""
+        was_training = self.model.training
+        self.model.eval()
+        try:
+            cond = self.model.condition(self._condition(obs), self._images(obs))
+        finally:
+            self.model.train(was_training)
         b = cond.shape[0]
         x = torch.randn(
             (b, self.config.horizon, self.config.action_dim), generator=generator, device=cond.device
@@ -140,11 +151,18 @@ class DiffusionPolicy(nn.Module):
 
     def observation_features(self, obs: dict[str, Any]) -> dict[str, np.ndarray]:
         """Environment observation (qpos, bme, object_state) -> the policy's per-step features."""
-        return {
+        feats = {
             "qpos": np.asarray(obs["qpos"], dtype=np.float64),
             "bme_log": bme_features(obs["bme"]),
             "object_state": np.asarray(obs.get("object_state", np.zeros(0)), dtype=np.float64),
         }
+        for cam in self.config.cameras:
+            if cam not in obs.get("images", {}):
+                raise ShapeError(
+                    f"the policy needs camera {cam!r}; make the environment with cameras=({cam!r},)"
+                )
+            feats[f"images/{cam}"] = np.asarray(obs["images"][cam], dtype=np.uint8)
+        return feats
 
     def select_action(self, obs: dict[str, Any], generator: torch.Generator | None = None) -> np.ndarray:
         """One action (14,) for the current observation; a new chunk is sampled every n_action_steps."""
@@ -157,6 +175,9 @@ class DiffusionPolicy(nn.Module):
                 f"obs/{k}": torch.as_tensor(np.stack([h[k] for h in self._history]))[None].float()
                 for k in OBS_KEYS
             }
+            for cam in self.config.cameras:
+                frames = np.stack([h[f"images/{cam}"] for h in self._history])
+                batch[f"obs/images/{cam}"] = torch.from_numpy(frames)[None]
             chunk = self.predict_action_chunk(batch, generator, self._episode_step)[0].cpu().numpy()
             start = self.config.n_obs_steps - 1  # the window starts at the oldest observation
             self._queue.extend(chunk[start : start + self.config.n_action_steps])
