@@ -147,3 +147,32 @@ def test_cost_and_grad_without_autograd_equals_autograd(aloha, kind, width):
     assert torch.allclose(grad, x.grad, atol=1e-10)
     if width == 14:
         assert torch.all(grad[..., [6, 13]] == 0)  # grippers do not move the ellipsoid
+
+
+def test_transmission_ratios_closed_forms_and_capacity_tci():
+    from manidp.manipulability import capacity_tci, transmission_ratios
+
+    m_t = torch.diag(torch.tensor([4.0, 1.0, 0.25], dtype=torch.float64))
+    m_s = torch.diag(torch.tensor([9.0, 1.0, 0.01], dtype=torch.float64))
+    u = torch.eye(3, dtype=torch.float64)
+    rho = transmission_ratios(m_t, m_s, u, ["force", "force", "velocity"])
+    assert torch.allclose(rho, torch.tensor([0.5, 1.0, 0.1], dtype=torch.float64))
+    assert float(capacity_tci(rho, [1.0, 0.5, 0.2])) == pytest.approx((0.5 + 1.0 + 0.5) / 3)
+    assert float(capacity_tci(rho, [1.0, 0.5, 0.2], weights=[1.0, 0.0, 0.0])) == pytest.approx(0.5)
+    with pytest.raises(InvalidInputError, match="demands"):
+        capacity_tci(rho, [1.0, -1.0, 1.0])
+
+
+def test_force_capacity_puts_the_joint_torques_on_the_limits_ellipsoid(aloha):
+    from manidp.manipulability import transmission_ratios
+
+    q = _q(3, seed=31)
+    u = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.6, 0.8]], dtype=torch.float64)
+    tau_max = aloha.limits.torque[0]
+    m_l, _ = aloha.velocity_ellipsoid(q, w="inverse_torque_limits")
+    rho = transmission_ratios(m_l, m_l, u, ["force", "force"])  # (3, 2) N
+    jl, _ = aloha.jacobians(q)
+    for k in range(2):
+        tau = jl[..., :3, :].mT @ (rho[:, k, None] * u[k])[..., None]  # tau = J^T f
+        ones = torch.ones(3, dtype=torch.float64)
+        assert torch.allclose(((tau.squeeze(-1) / tau_max) ** 2).sum(-1), ones, atol=1e-10)

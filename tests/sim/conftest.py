@@ -21,6 +21,7 @@ class TouchBall(Task):
         representation="bam",
         directions=((1.0, 0.0, 0.0),),
         kinds=("velocity",),
+        demands=(0.5,),
         episode_steps=30,
         difficulty=(0.1, 0.2),
         difficulty_name="ball mass [kg]",

@@ -1,4 +1,4 @@
-"""DESIGN's validity test of a benchmark task: posture decides success.
+"""DESIGN's validity test of a benchmark task: posture decides success, and the TCI says so.
 
 The default suite runs a few episodes per task; the slow-marked test runs the full check on 50 seeds."""
 
@@ -14,6 +14,8 @@ def _check(result: dict, compatible: float, incompatible: float) -> None:
     assert result["incompatible"] <= incompatible
     assert result["idle"] == 0.0
     assert result["replay_agreement"] >= 0.9
+    # the posture's capacity TCI separates the experts clearly (about 1.0 / 0.77, 0.65 / 0.44, 1.0 / 0.79)
+    assert result["tci"]["compatible"] >= result["tci"]["incompatible"] + 0.1
 
 
 @pytest.mark.parametrize("task", TASKS)

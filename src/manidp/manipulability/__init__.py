@@ -7,7 +7,7 @@ are implemented next to the kinematics, in `manidp.robot.ellipsoids`, and re-exp
 
 from manidp.manipulability.cost import manipulability_cost, manipulability_cost_and_grad
 from manidp.manipulability.metrics import mra
-from manidp.manipulability.tci import tci
+from manidp.manipulability.tci import capacity_tci, tci, transmission_ratios
 from manidp.robot.ellipsoids import (
     bam,
     brm,
@@ -21,6 +21,7 @@ from manidp.robot.ellipsoids import (
 __all__ = [
     "bam",
     "brm",
+    "capacity_tci",
     "force_ellipsoid",
     "grasp_matrix",
     "manipulability_cost",
@@ -29,5 +30,6 @@ __all__ = [
     "relative_jacobian",
     "tci",
     "translational_bam",
+    "transmission_ratios",
     "velocity_ellipsoid",
 ]

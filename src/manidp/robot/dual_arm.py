@@ -29,7 +29,9 @@ from manidp.utils.tensor import as_float64, check_finite
 if TYPE_CHECKING:
     import mujoco
 
-Weights = Any | Literal["speed_limits"] | None
+Weights = Any | Literal["speed_limits", "inverse_torque_limits"] | None
+"""Joint weights W: per-joint values, the joint speed limits (velocity capacity, m/s), or the
+inverse torque limits (J T^-2 J^T: its force ratio (u^T M u)^-1/2 is the force capacity, N)."""
 ROBOTS = ("aloha", "nova2_xtrainer")
 
 
@@ -137,11 +139,15 @@ class DualArm:
         if w is None:
             return None, None
         if isinstance(w, str):
-            if w != "speed_limits":
-                raise ValueError(f"w must be None, 'speed_limits' or joint weights, got {w!r}")
-            if self.limits is None or self.limits.velocity is None:
-                raise ValueError(f"robot {self.name!r} has no joint speed limits")
-            return self.limits.velocity[0], self.limits.velocity[1]
+            if w not in ("speed_limits", "inverse_torque_limits"):
+                raise ValueError(
+                    f"w must be None, 'speed_limits', 'inverse_torque_limits' or joint weights, got {w!r}"
+                )
+            attr = "velocity" if w == "speed_limits" else "torque"
+            if self.limits is None or getattr(self.limits, attr) is None:
+                raise ValueError(f"robot {self.name!r} has no joint {attr} limits")
+            lim = getattr(self.limits, attr)
+            return (lim[0], lim[1]) if attr == "velocity" else (1.0 / lim[0], 1.0 / lim[1])
         w = as_float64(w, "W")
         if w.shape == (n,):
             return w, w

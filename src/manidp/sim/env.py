@@ -8,7 +8,9 @@ setpoint sent to each actuator moves toward the target at most at the joint's sp
 Observation (dict): qpos (14), qvel (14) in the same layout (gripper velocity in opening per
 second), object_state (per task), bme (3, 3) — the task's BAM or BRM from `manidp.robot` — and
 images/<camera> (H, W, 3) uint8 when cameras are asked for.
-Info: success, tci, difficulty (the hidden parameter), phase (time / nominal duration).
+Info: success, tci (the capacity TCI: how much of the task's force / speed demands the posture covers,
+see `manidp.manipulability.capacity_tci`), difficulty (the hidden parameter), phase (time / nominal
+duration).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 import torch
 
 from manidp.errors import InvalidInputError, ShapeError
-from manidp.manipulability.tci import tci as tci_index
+from manidp.manipulability.tci import capacity_tci, transmission_ratios
 from manidp.robot import DualArm
 from manidp.robot.aloha import ARM_JOINTS, SIDES
 from manidp.sim.scene import (
@@ -98,6 +100,7 @@ class BimanualEnv(gym.Env):
         self._upper = self.arm.limits.upper.reshape(-1).numpy()
         self._vmax = self.arm.limits.velocity.reshape(-1).numpy()
         self._directions = torch.tensor(task.info.directions, dtype=torch.float64)
+        self._demands = torch.tensor(task.info.demands, dtype=torch.float64)
         low = np.concatenate([self._lower[:6], [0.0], self._lower[6:], [0.0]])
         high = np.concatenate([self._upper[:6], [1.0], self._upper[6:], [1.0]])
         self.action_space = gym.spaces.Box(low=low, high=high, dtype=np.float64)
@@ -136,6 +139,19 @@ class BimanualEnv(gym.Env):
         q = torch.from_numpy(self._qpos14() if qpos14 is None else qpos14)
         return (self.arm.bam(q) if self.task.info.representation == "bam" else self.arm.brm(q)).numpy()
 
+    def transmission_ratios(self, qpos14: np.ndarray) -> torch.Tensor:
+        """(k,) force (N) / speed (m/s) capacity along the task's directions at this posture, from
+        the task's ellipsoid weighted by the inverse torque limits / the speed limits."""
+        q = torch.from_numpy(np.asarray(qpos14, dtype=np.float64))
+        ellipsoid = self.arm.bam if self.task.info.representation == "bam" else self.arm.brm
+        kinds = self.task.info.kinds
+        m_torque = ellipsoid(q, w="inverse_torque_limits") if "force" in kinds else None
+        m_speed = ellipsoid(q, w="speed_limits") if "velocity" in kinds else None
+        m_torque = m_speed if m_torque is None else m_torque
+        return transmission_ratios(
+            m_torque, m_torque if m_speed is None else m_speed, self._directions, kinds
+        )
+
     def _observation(self) -> dict[str, Any]:
         obs = {
             "qpos": self._qpos14(),
@@ -148,7 +164,7 @@ class BimanualEnv(gym.Env):
         return obs
 
     def _info(self, obs: dict[str, Any]) -> dict[str, Any]:
-        tci = float(tci_index(torch.from_numpy(obs["bme"]), self._directions, self.task.info.kinds))
+        tci = float(capacity_tci(self.transmission_ratios(obs["qpos"]), self._demands))
         return {
             "success": self.task.success(self.model, self.data),
             "tci": tci,

@@ -15,7 +15,9 @@ class TaskInfo:
 
     coordination: "symmetric" (BAM) or "asymmetric" (BRM).
     directions: (k, 3) unit task directions in the ellipsoid's frame (world for BAM, left
-        end-effector for BRM); kinds: "force" or "velocity" per direction (see manidp.manipulability.tci).
+        end-effector for BRM); kinds: "force" or "velocity" per direction; demands: what the task
+        needs along each (N or m/s, in the ellipsoid's convention: BAM shares a load between the
+        hands), for the capacity TCI (see manidp.manipulability.tci).
     episode_steps: control steps at 10 Hz; difficulty: (low, high) of the hidden parameter.
     """
 
@@ -24,6 +26,7 @@ class TaskInfo:
     representation: str
     directions: tuple[tuple[float, float, float], ...]
     kinds: tuple[str, ...]
+    demands: tuple[float, ...]
     episode_steps: int
     difficulty: tuple[float, float]
     difficulty_name: str

@@ -25,6 +25,8 @@ from manidp.sim.tasks.base import Task, TaskInfo
 HALF_SIZE = np.array([0.151, 0.06, 0.20])  # m, box half extents (x between the hands)
 GRASP_Z = 0.34  # m above the table: where the expert presses the faces
 FRICTION = 0.15
+MEAN_MASS = 9.5  # kg, the middle of the difficulty range: the demand the TCI measures against
+GRAVITY = 9.81
 LIFT_HEIGHT = 0.06  # m above its start for success
 # gripper pitch (rad) of the expert as a function of the posture s in [0, 1], piecewise linear:
 # level hands (flush palms, high force capacity along x) for s <= 0.25, steep ones for s >= 0.75
@@ -43,6 +45,8 @@ class BoxLifting(Task):
         representation="bam",
         directions=((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
         kinds=("force", "force"),
+        # squeeze: both hands together m g / mu (each m g / (2 mu)); lift: m g; at the mean mass
+        demands=(MEAN_MASS * GRAVITY / FRICTION, MEAN_MASS * GRAVITY),
         episode_steps=80,
         difficulty=(8.0, 11.0),
         difficulty_name="box mass [kg]",

@@ -42,6 +42,7 @@ class PlateWiping(HeldByLeftHand, Task):
         representation="brm",
         directions=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
         kinds=("force", "velocity"),
+        demands=(340.0, MIN_SPEED),  # N (the middle of the pressing-threshold range), m/s
         episode_steps=90,
         difficulty=(300.0, 380.0),
         difficulty_name="normal force needed to clean [N]",

@@ -38,6 +38,7 @@ class PlugRemoval(HeldByLeftHand, Task):
         representation="brm",
         directions=((1.0, 0.0, 0.0),),
         kinds=("force",),
+        demands=(600.0,),  # N, the middle of the holding-force range
         episode_steps=70,
         difficulty=(540.0, 660.0),
         difficulty_name="plug holding force [N]",
