@@ -282,6 +282,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
         log_every=args.log_every,
         warmup_steps=args.warmup_steps,
+        lr=args.lr,
         policy_overrides=overrides,
     )
     accelerator = make_accelerator()
@@ -545,6 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--batch-size", type=int, default=128, help="global batch size, split over processes (default 128)"
     )
+    p.add_argument("--lr", type=float, default=1e-4, help="peak learning rate (default 1e-4)")
     p.add_argument("--warmup-steps", type=int, default=500, help="LR warm-up steps (default 500)")
     p.add_argument(
         "--checkpoint-every", type=int, default=500, help="steps between checkpoints (default 500)"
