@@ -324,6 +324,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         workers=args.workers,
         video=args.video,
         camera=args.camera,
+        cameras=tuple(probe.config.cameras),
+        image_size=tuple(probe.config.image_size),
         label=label,
     )
     summary = evaluate_policy(factory, cfg)
