@@ -4,7 +4,8 @@
 
 Both sample a (16, 14) chunk with 10 DDIM steps at batch 1 from the same (untrained) network; the
 guided one adds, per step, G_B and its gradient for the 16 configurations through the ALOHA
-kinematics (BAM against an SPD-GMR profile prepared once per chunk). Median times, CPU.
+kinematics (BAM against an SPD-GMR profile prepared once per chunk). Median times over
+interleaved pairs of runs, CPU.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--preset", default="cpu")
-    parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--repeats", type=int, default=40, help="interleaved pairs timed (default 40)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     torch.manual_seed(0)
@@ -63,16 +64,17 @@ def main() -> None:
         guidance.prepare(episode_step=10)
         policy.sample_normalized(obs, torch.Generator().manual_seed(0), step_hook=hook)
 
-    times = {}
-    for name, fn in (("unguided", unguided), ("guided", guided)):
-        for _ in range(3):
-            fn()
-        samples = []
-        for _ in range(args.repeats):
+    # interleaved (unguided, guided) pairs, so that drifts of this shared machine hit both alike
+    for _ in range(3):
+        unguided()
+        guided()
+    samples: dict[str, list[float]] = {"unguided": [], "guided": []}
+    for _ in range(args.repeats):
+        for name, fn in (("unguided", unguided), ("guided", guided)):
             start = time.perf_counter()
             fn()
-            samples.append(time.perf_counter() - start)
-        times[name] = 1e3 * statistics.median(samples)
+            samples[name].append(time.perf_counter() - start)
+    times = {name: 1e3 * statistics.median(values) for name, values in samples.items()}
     report = {
         "unguided_ms": times["unguided"],
         "guided_ms": times["guided"],

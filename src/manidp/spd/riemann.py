@@ -20,7 +20,17 @@ from typing import Any
 import torch
 
 from manidp.spd.checks import check_spd, check_symmetric
-from manidp.spd.functions import EIGENVALUE_FLOOR, expm, logm, sqrtm, sqrtm_and_invsqrtm, sym
+from manidp.spd.functions import (
+    EIGENVALUE_FLOOR,
+    LOG,
+    LOG_OVER_X,
+    SymmetricEig,
+    expm,
+    logm,
+    sqrtm,
+    sqrtm_and_invsqrtm,
+    sym,
+)
 from manidp.utils.tensor import as_float64
 
 
@@ -68,17 +78,22 @@ def exp_map(base: Any, u: Any, *, validate: bool = True) -> torch.Tensor:
     return _color(chol, expm(_whiten(chol, u)))
 
 
-def _whitened_eig(chol_inv: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    lam, vec = torch.linalg.eigh(sym(chol_inv @ b @ chol_inv.mT))
-    return lam, vec, torch.log(lam.clamp_min(EIGENVALUE_FLOOR))
+def _whitened_eig(chol_inv: torch.Tensor, b: torch.Tensor) -> tuple[SymmetricEig, torch.Tensor, torch.Tensor]:
+    """The eigenvalues of C = L^-1 b L^-T (closed form for 3x3) and their clamped logs."""
+    eig = SymmetricEig(sym(chol_inv @ b @ chol_inv.mT))
+    lam = eig.eigenvalues.clamp_min(EIGENVALUE_FLOOR)
+    return eig, lam, torch.log(lam)
 
 
-def _grad_b(
-    chol_inv: torch.Tensor, lam: torch.Tensor, vec: torch.Tensor, log_lam: torch.Tensor, grad: torch.Tensor
-):
-    u = vec.mT @ chol_inv  # V^T L^-1
-    scale = (2.0 * grad)[..., None] * log_lam / lam.clamp_min(EIGENVALUE_FLOOR)
-    return (u.mT * scale.unsqueeze(-2)) @ u
+def _congruence_t(chol_inv: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+    """L^-T g L^-1."""
+    return chol_inv.mT @ g @ chol_inv
+
+
+def _grad_b(chol_inv: torch.Tensor, eig: SymmetricEig, lam: torch.Tensor, log_lam: torch.Tensor, grad):
+    """L^-T V diag(2 grad log(lambda) / lambda) V^T L^-1."""
+    g = eig.function(LOG_OVER_X, values=log_lam / lam, scale=2.0 * grad)
+    return _congruence_t(chol_inv, g)
 
 
 class _DistanceSq(torch.autograd.Function):
@@ -87,27 +102,29 @@ class _DistanceSq(torch.autograd.Function):
     Closed-form backward with C = V diag(lambda) V^T:
         d d^2 / d b =  L^-T V diag(2 log(lambda) / lambda) V^T L^-1
         d d^2 / d a = -L^-T V diag(2 log(lambda)) V^T L^-1
-    Both are functions of the eigenvalues only through V f(Lambda) V^T, which is unique even
-    where eigenvalues repeat (a == b included), so the gradient is exact everywhere.
+    Both are matrix functions V f(Lambda) V^T of C, which are unique even where eigenvalues
+    repeat (a == b included), so the gradient is exact everywhere; for 3x3 they are evaluated
+    without eigenvectors (`SymmetricEig`).
     """
 
     @staticmethod
     def forward(ctx, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         chol_inv = torch.linalg.inv(torch.linalg.cholesky(sym(a)))
-        lam, vec, log_lam = _whitened_eig(chol_inv, b)
-        ctx.save_for_backward(chol_inv, lam, vec, log_lam)
+        eig, lam, log_lam = _whitened_eig(chol_inv, b)
+        ctx.save_for_backward(chol_inv, lam, log_lam)
+        ctx.eig = eig
         return log_lam.square().sum(-1)
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
-        chol_inv, lam, vec, log_lam = ctx.saved_tensors
+        chol_inv, lam, log_lam = ctx.saved_tensors
+        eig = ctx.eig
         grad_a = grad_b = None
         if ctx.needs_input_grad[0]:
-            u = vec.mT @ chol_inv
-            grad_a = -(u.mT * ((2.0 * grad)[..., None] * log_lam).unsqueeze(-2)) @ u
+            grad_a = _congruence_t(chol_inv, eig.function(LOG, values=log_lam, scale=-2.0 * grad))
         if ctx.needs_input_grad[1]:
-            grad_b = _grad_b(chol_inv, lam, vec, log_lam, grad)
+            grad_b = _grad_b(chol_inv, eig, lam, log_lam, grad)
         return grad_a, grad_b
 
 
@@ -116,15 +133,16 @@ class _DistanceSqToReference(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, chol_inv: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
-        lam, vec, log_lam = _whitened_eig(chol_inv, b)
-        ctx.save_for_backward(chol_inv, lam, vec, log_lam)
+        eig, lam, log_lam = _whitened_eig(chol_inv, b)
+        ctx.save_for_backward(chol_inv, lam, log_lam)
+        ctx.eig = eig
         return log_lam.square().sum(-1)
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
-        chol_inv, lam, vec, log_lam = ctx.saved_tensors
-        return None, _grad_b(chol_inv, lam, vec, log_lam, grad)
+        chol_inv, lam, log_lam = ctx.saved_tensors
+        return None, _grad_b(chol_inv, ctx.eig, lam, log_lam, grad)
 
 
 class DistanceReference:
