@@ -72,6 +72,7 @@ def manipulability_cost_and_grad(
 
     The gradient is zero for the grippers (14-value layout). For the inner loop of guided sampling,
     where building an autograd graph would cost as much as the cost itself. Diagonal weightings only.
+    `validate=False` skips the checks of `target` and of q's finiteness.
     """
     if kind not in ("bam", "brm"):
         raise ValueError(f"kind must be 'bam' or 'brm', got {kind!r}")
@@ -79,9 +80,8 @@ def manipulability_cost_and_grad(
         target if isinstance(target, DistanceReference) else DistanceReference(target, validate=validate)
     )
     q = torch.as_tensor(q, dtype=torch.float64)
-    value, grad_arm = _cost_and_grad(
-        arm, arm.arm_joints(q), reference.chol_inv, kind, arm._diagonal_weights(w), eps, need_grad=True
-    )
+    qa = arm.arm_joints(q, validate=validate)
+    value, grad_arm = _cost_and_grad(arm, qa, reference.chol_inv, kind, arm._diagonal_weights(w), eps, True)
     grad_arm = grad_arm.flatten(-2)
     if q.shape[-1] == grad_arm.shape[-1]:
         return value, grad_arm

@@ -121,19 +121,28 @@ class ManipulabilityGuidance:
 
     def step_hook(self, scheduler):
         """The hook for `DiffusionPolicy.sample_normalized(..., step_hook=...)` using `scheduler` (DDIM)."""
-        abar = scheduler.alphas_cumprod
+        abar = scheduler.alphas_cumprod.double()
+        coefficients: dict[tuple[int, int], tuple[float, float, float]] = {}
+
+        def step_coefficients(t: int) -> tuple[float, float, float]:
+            """(Sigma of the step pair, sqrt(abar_t), sqrt(1 - abar_t)), cached per timestep."""
+            stride = scheduler.config.num_train_timesteps // scheduler.num_inference_steps  # set by sampling
+            key = (t, stride)
+            if key not in coefficients:
+                a_t = float(abar[t])
+                a_prev = float(abar[t - stride]) if t - stride >= 0 else float(scheduler.final_alpha_cumprod)
+                sigma = (1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)
+                coefficients[key] = (sigma, a_t**0.5, (1 - a_t) ** 0.5)
+            return coefficients[key]
 
         def hook(x_prev: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
-            stride = scheduler.config.num_train_timesteps // scheduler.num_inference_steps  # set by sampling
             t = int(t)
-            a_t = abar[t]
-            a_prev = abar[t - stride] if t - stride >= 0 else scheduler.final_alpha_cumprod
+            sigma, sqrt_a, sqrt_1ma = step_coefficients(t)
             lam = self.config.scale
             if self.config.variant == "mean":
-                sigma = (1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)
-                return x_prev + lam * float(sigma) * self.gradient(x_prev)
-            x0 = (x_t - (1 - a_t).sqrt() * eps) / a_t.sqrt()
-            shifted = eps - (1 - a_t).sqrt() * lam * self.gradient(x0.clamp(-1, 1))
+                return x_prev + (lam * sigma) * self.gradient(x_prev)
+            x0 = (x_t - sqrt_1ma * eps) / sqrt_a
+            shifted = eps - (sqrt_1ma * lam) * self.gradient(x0.clamp(-1, 1))
             return scheduler.step(shifted, t, x_t).prev_sample
 
         return hook

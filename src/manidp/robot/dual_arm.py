@@ -108,8 +108,9 @@ class DualArm:
         """n, the joints of one arm."""
         return self.chain.n_joints
 
-    def arm_joints(self, q: Any) -> torch.Tensor:
-        """(..., 2n + 2) in the 14-value layout or (..., 2n) arm joints -> (..., 2, n)."""
+    def arm_joints(self, q: Any, validate: bool = True) -> torch.Tensor:
+        """(..., 2n + 2) in the 14-value layout or (..., 2n) arm joints -> (..., 2, n).
+        `validate=False` skips the finiteness check (inner loops on float64 tensors known finite)."""
         q = as_float64(q, "q")
         n = self.n_arm_joints
         if q.ndim < 1 or q.shape[-1] not in (2 * n, 2 * n + 2):
@@ -118,7 +119,8 @@ class DualArm:
                 "right gripper]"
                 f" or the {2 * n} arm joints alone, got shape {tuple(q.shape)}"
             )
-        check_finite(q, "q")
+        if validate:
+            check_finite(q, "q")
         if q.shape[-1] == 2 * n + 2:
             q = q.index_select(-1, self._arm_index)
         q = q.reshape(*q.shape[:-1], 2, n)
