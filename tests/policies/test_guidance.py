@@ -63,3 +63,15 @@ def test_config_is_checked():
         GuidanceConfig(variant="magic")
     with pytest.raises(ValueError, match="clip"):
         GuidanceConfig(clip="sometimes")
+
+
+def test_mean_variant_leaves_the_last_step_alone(dataset, profile):  # noqa: F811
+    """At the last DDIM step the DDPM posterior variance is 0, so the guided mean is the plain one."""
+    policy, g = _guidance(dataset, profile, scale=5.0, variant="mean")
+    scheduler = policy.sample_scheduler
+    scheduler.set_timesteps(policy.config.num_inference_steps)
+    hook = g.step_hook(scheduler)
+    x = 0.3 * torch.randn(1, 16, 14, generator=torch.Generator().manual_seed(2))
+    last, first = scheduler.timesteps[-1], scheduler.timesteps[0]
+    assert torch.equal(hook(x, x, last, torch.zeros_like(x)), x)
+    assert not torch.equal(hook(x, x, first, torch.zeros_like(x)), x)

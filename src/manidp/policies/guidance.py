@@ -140,6 +140,8 @@ class ManipulabilityGuidance:
             sigma, sqrt_a, sqrt_1ma = step_coefficients(t)
             lam = self.config.scale
             if self.config.variant == "mean":
+                if lam * sigma == 0.0:  # the last step's posterior variance is 0: nothing to add
+                    return x_prev
                 return x_prev + (lam * sigma) * self.gradient(x_prev)
             x0 = (x_t - sqrt_1ma * eps) / sqrt_a
             shifted = eps - (sqrt_1ma * lam) * self.gradient(x0.clamp(-1, 1))
