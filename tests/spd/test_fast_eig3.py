@@ -19,6 +19,15 @@ from manidp.spd.functions import (
 )
 from tests.conftest import random_spd, random_symmetric
 
+
+@pytest.fixture(autouse=True)
+def closed_form_for_any_batch(monkeypatch):
+    """The closed form is used from FAST3_MIN_BATCH matrices on; these tests check it on small ones."""
+    from manidp.spd import functions
+
+    monkeypatch.setattr(functions, "FAST3_MIN_BATCH", 0)
+
+
 F64 = torch.float64
 
 

@@ -83,9 +83,14 @@ class Spectrum3(NamedTuple):
     rest: Sym3
     """K = (S - m I)(I - P), m the pair's (shifted) mean: zero on P, eigenvalues -+gap / 2 on its
     orthogonal complement."""
-    ok: torch.Tensor
-    """(...) bool: the closed form applies (input of moderate scale; non-finite results are
-    caught later)."""
+    scale: torch.Tensor
+    """|q| + ||S||_F / sqrt(6), (...)."""
+
+    @property
+    def ok(self) -> torch.Tensor:
+        """(...) bool: the closed form applies (input of moderate scale; non-finite results are
+        caught later)."""
+        return (self.scale >= _FAST3_MIN_SCALE) & (self.scale <= _FAST3_MAX_SCALE)
 
     @property
     def eigenvalues(self) -> torch.Tensor:
@@ -104,8 +109,27 @@ _TINY = 1e-280
 """Floor under squares before rsqrt / reciprocal (far below the squares of in-range scales)."""
 
 
+def entries3(x: torch.Tensor) -> Sym3:
+    """The distinct entries (00, 11, 22, 01, 02, 12) of symmetric (..., 3, 3) matrices, read from the
+    lower triangle, as contiguous (...) tensors (or views)."""
+    return (
+        x[..., 0, 0],
+        x[..., 1, 1],
+        x[..., 2, 2],
+        x[..., 1, 0].contiguous(),
+        x[..., 2, 0].contiguous(),
+        x[..., 2, 1].contiguous(),
+    )
+
+
 def spectrum3(x: torch.Tensor) -> Spectrum3:
-    """Closed-form spectral data of symmetric (..., 3, 3) float64 matrices (lower triangle read).
+    """Closed-form spectral data of symmetric (..., 3, 3) float64 matrices (lower triangle read);
+    see `spectrum3_entries`."""
+    return spectrum3_entries(entries3(x))
+
+
+def spectrum3_entries(x: Sym3, refine: bool = True) -> Spectrum3:
+    """Closed-form spectral data of symmetric 3x3 float64 matrices given by their entries `x`.
 
     1. q = trace / 3, S = x - q I, p = ||S||_F / sqrt(6): the eigenvalues of S are p t, t the roots
        of t^3 - 3 t = 2 r, r = det(S / p) / 2 in [-1, 1]. The isolated root is the largest if r >= 0
@@ -122,68 +146,20 @@ def spectrum3(x: torch.Tensor) -> Spectrum3:
        so gap = sqrt(2) ||K||_F, a sum of squares without cancellation, and the pair is
        q + m -+ gap / 2. All eigenvalues are accurate to eps * ||x|| (as `eigh`'s), nearly repeated
        ones included.
-    4. For positive definite x, the smallest eigenvalue is det(x) / (product of the others) where
-       that is clearly more accurate (relatively), as for graded matrices.
+    4. With `refine`: for positive definite x, the smallest eigenvalue is det(x) / (product of the
+       others) where that is clearly more accurate (relatively), as for graded matrices. (Functions
+       such as exp that need eigenvalues to eps * ||x|| only can skip it.)
     """
-    a00, a11, a22 = x[..., 0, 0], x[..., 1, 1], x[..., 2, 2]
-    a01, a02, a12 = x[..., 1, 0].contiguous(), x[..., 2, 0].contiguous(), x[..., 2, 1].contiguous()
-    q = (a00 + a11 + a22) * (1.0 / 3.0)
-    s00, s11, s22 = a00 - q, a11 - q, a22 - q
-    q01, q02, q12 = a01 * a01, a02 * a02, a12 * a12
-    p2 = s00 * s00
-    p2.addcmul_(s11, s11).addcmul_(s22, s22).add_(q01 + q02 + q12, alpha=2.0).mul_(1.0 / 6.0)
-    inv_p = torch.rsqrt(p2.clamp_min(_TINY))  # S / p stays bounded even for S ~ 0
-    p = p2 * inv_p
-    scale = q.abs() + p
-    ok = (scale >= _FAST3_MIN_SCALE) & (scale <= _FAST3_MAX_SCALE)
-
-    b00, b11, b22 = s00 * inv_p, s11 * inv_p, s22 * inv_p
-    b01, b02, b12 = a01 * inv_p, a02 * inv_p, a12 * inv_p
-    det_b = b00 * torch.addcmul(b11 * b22, b12, b12, value=-1.0)
-    det_b.addcmul_(b01, torch.addcmul(b01 * b22, b12, b02, value=-1.0), value=-1.0)
-    det_b.addcmul_(b02, torch.addcmul(b01 * b12, b11, b02, value=-1.0))
-    two_rho = det_b.abs().clamp_max_(2.0)  # 2 |r|
-    # tangents sqrt(3) + |r| / 3 and 2 - 2 (1 - |r|) / 9; Newton step t <- (2 t^3 + 2|r|) / (3 t^2 - 3)
-    t = torch.minimum(two_rho * (1.0 / 6.0) + math.sqrt(3.0), two_rho * (1.0 / 9.0) + 16.0 / 9.0)
-    two_rho_3 = two_rho * (1.0 / 3.0)
-    for _ in range(_NEWTON_STEPS):
-        t2 = t * t
-        t = torch.addcmul(two_rho_3, t2, t, value=2.0 / 3.0) / (t2 - 1.0)
-    mu = torch.copysign(p * t, det_b)
-
-    m00, m11, m22 = s00 - mu, s11 - mu, s22 - mu
-    adj = (
-        m11 * m22 - q12,
-        m00 * m22 - q02,
-        m00 * m11 - q01,
-        torch.addcmul(a02 * a12, a01, m22, value=-1.0),
-        torch.addcmul(a01 * a12, a02, m11, value=-1.0),
-        torch.addcmul(a01 * a02, m00, a12, value=-1.0),
-    )
-    inv_tr = torch.reciprocal((adj[0] + adj[1] + adj[2]).clamp_min_(_TINY))
-    half = 0.5 * mu
-    c = (1.5 * mu) * inv_tr
-    rest = (
-        torch.addcmul(s00 + half, c, adj[0], value=-1.0),
-        torch.addcmul(s11 + half, c, adj[1], value=-1.0),
-        torch.addcmul(s22 + half, c, adj[2], value=-1.0),
-        torch.addcmul(a01, c, adj[3], value=-1.0),
-        torch.addcmul(a02, c, adj[4], value=-1.0),
-        torch.addcmul(a12, c, adj[5], value=-1.0),
-    )
-    diag2 = rest[0] * rest[0]
-    diag2.addcmul_(rest[1], rest[1]).addcmul_(rest[2], rest[2])
-    off2 = rest[3] * rest[3]
-    off2.addcmul_(rest[4], rest[4]).addcmul_(rest[5], rest[5])
-    gap2 = diag2.add_(off2, alpha=2.0).mul_(2.0)
-    gap = gap2 * torch.rsqrt(gap2.clamp_min(_TINY))
-    mid, half_gap = q - half, 0.5 * gap
-    lam_iso, lam_a = q + mu, mid - half_gap
+    lam_iso, lam_a, gap, adj, inv_tr, rest, scale, mu, squares = _spectrum3_steps123(x)
+    if not refine:
+        return Spectrum3(torch.stack([lam_iso, lam_a, lam_a + gap], 0), gap, adj, inv_tr, rest, scale)
 
     # 4. l_min = det(x) / (product of the others) where the cofactor sum's relative error bound
     # eps * T / det (T the sum of its terms' moduli) is well below eps * scale / l_min, the above's
     # (graded matrices, e.g. whitened ones: eigh is relatively accurate there too). A pair keeps its gap.
-    top = (mu >= 0.0).to(x.dtype)
+    a00, a11, a22, a01, a02, a12 = x
+    q01, q02, q12 = squares
+    top = (mu >= 0.0).to(mu.dtype)
     low = torch.lerp(lam_iso, lam_a, top)
     others = torch.lerp(lam_a, lam_iso, top) * (lam_a + gap)
     d012 = a00 * a11 * a22
@@ -192,10 +168,77 @@ def spectrum3(x: torch.Tensor) -> Spectrum3:
     w = a01 * a02 * a12
     det = (d012 - u).add_(w, alpha=2.0)
     bound = (d012 + u).add_(w.abs(), alpha=2.0)
-    refine = (low > 0.0) & (det > 0.0) & ((bound / det) * (low / scale) < 0.25)  # clearly better
-    delta = torch.where(refine, det / others - low, 0.0)
+    refine_mask = (low > 0.0) & (det > 0.0) & ((bound / det) * (low / scale) < 0.25)  # clearly better
+    delta = torch.where(refine_mask, det / others - low, 0.0)
     lam = torch.stack([lam_iso + (1.0 - top) * delta, (lam_a + top * delta), lam_a + gap + top * delta], 0)
-    return Spectrum3(lam, gap, adj, inv_tr, rest, ok)
+    return Spectrum3(lam, gap, adj, inv_tr, rest, scale)
+
+
+def _spectrum3_steps123(x: Sym3):
+    """Steps 1-3 of `spectrum3_entries`: (l_iso, l_a, gap, adj, 1 / trace(adj), K, scale, mu, the
+    squares of the off-diagonal entries). In-place ops on fresh temporaries and early `del`s keep
+    the working set small (for batches of 10^4 matrices, a fresh tensor per op is slower than the
+    arithmetic)."""
+    a00, a11, a22, a01, a02, a12 = x
+    q = (a00 + a11).add_(a22).mul_(1.0 / 3.0)
+    s00, s11, s22 = a00 - q, a11 - q, a22 - q
+    q01, q02, q12 = a01 * a01, a02 * a02, a12 * a12
+    p2 = s00 * s00
+    p2.addcmul_(s11, s11).addcmul_(s22, s22).add_((q01 + q02).add_(q12), alpha=2.0).mul_(1.0 / 6.0)
+    inv_p = torch.rsqrt(p2.clamp_min(_TINY))  # S / p stays bounded even for S ~ 0
+    p = p2.mul_(inv_p)
+    scale = q.abs().add_(p)
+
+    b00, b11, b22 = s00 * inv_p, s11 * inv_p, s22 * inv_p
+    b01, b02, b12 = a01 * inv_p, a02 * inv_p, a12 * inv_p
+    del inv_p
+    det_b = b00 * (b11 * b22).addcmul_(b12, b12, value=-1.0)
+    det_b.addcmul_(b01, (b01 * b22).addcmul_(b12, b02, value=-1.0), value=-1.0)
+    det_b.addcmul_(b02, (b01 * b12).addcmul_(b11, b02, value=-1.0))
+    del b00, b11, b22, b01, b02, b12
+    two_rho = det_b.abs().clamp_max_(2.0)  # 2 |r|
+    # tangents sqrt(3) + |r| / 3 and 2 - 2 (1 - |r|) / 9; Newton step t <- (2 t^3 + 2|r|) / (3 t^2 - 3)
+    t = torch.minimum((two_rho * (1.0 / 6.0)).add_(math.sqrt(3.0)), (two_rho * (1.0 / 9.0)).add_(16.0 / 9.0))
+    two_rho_3 = two_rho.mul_(1.0 / 3.0)
+    for _ in range(_NEWTON_STEPS):
+        t2 = t * t
+        t = torch.addcmul(two_rho_3, t2, t, value=2.0 / 3.0).div_(t2.sub_(1.0))
+    del t2, two_rho_3
+    mu = t.mul_(p).copysign_(det_b)
+    del det_b, p
+
+    m00, m11, m22 = s00 - mu, s11 - mu, s22 - mu
+    adj = (
+        (m11 * m22).sub_(q12),
+        (m00 * m22).sub_(q02),
+        (m00 * m11).sub_(q01),
+        (a02 * a12).addcmul_(a01, m22, value=-1.0),
+        (a01 * a12).addcmul_(a02, m11, value=-1.0),
+        (a01 * a02).addcmul_(m00, a12, value=-1.0),
+    )
+    del m00, m11, m22
+    inv_tr = (adj[0] + adj[1]).add_(adj[2]).clamp_min_(_TINY).reciprocal_()
+    half = mu * 0.5
+    c = (mu * 1.5).mul_(inv_tr)
+    rest = (
+        s00.add_(half).addcmul_(c, adj[0], value=-1.0),
+        s11.add_(half).addcmul_(c, adj[1], value=-1.0),
+        s22.add_(half).addcmul_(c, adj[2], value=-1.0),
+        torch.addcmul(a01, c, adj[3], value=-1.0),
+        torch.addcmul(a02, c, adj[4], value=-1.0),
+        torch.addcmul(a12, c, adj[5], value=-1.0),
+    )
+    del c, s00, s11, s22
+    gap2 = rest[0] * rest[0]
+    gap2.addcmul_(rest[1], rest[1]).addcmul_(rest[2], rest[2])
+    off2 = rest[3] * rest[3]
+    off2.addcmul_(rest[4], rest[4]).addcmul_(rest[5], rest[5])
+    gap2.add_(off2, alpha=2.0).mul_(2.0)
+    del off2
+    gap = torch.rsqrt(gap2.clamp_min(_TINY)).mul_(gap2)
+    del gap2
+    lam_iso, lam_a = q + mu, (q - half).sub_(gap * 0.5)
+    return lam_iso, lam_a, gap, adj, inv_tr, rest, scale, mu, (q01, q02, q12)
 
 
 class _Fn(NamedTuple):
@@ -267,12 +310,52 @@ LOG = _LOG
 """log(x)."""
 
 
+def _combine3(
+    adj: Sym3, inv_tr: torch.Tensor, rest: Sym3, cp: torch.Tensor, ci: torch.Tensor, ck: torch.Tensor
+):
+    """The entries of cp P + ci I + ck K (P = adj * inv_tr, K = rest: see `Spectrum3`)."""
+    cpt = cp * inv_tr
+    e = [(ck * rest[i]).addcmul_(cpt, adj[i]) for i in range(6)]
+    return (e[0].add_(ci), e[1].add_(ci), e[2].add_(ci), e[3], e[4], e[5])
+
+
+def matrix3(e: Sym3) -> torch.Tensor:
+    """Symmetric (..., 3, 3) matrices from their entries (00, 11, 22, 01, 02, 12), contiguous.
+
+    (Stacked along a new first dimension and copied once into the transposed layout: stacking along a
+    last dimension, or a `contiguous` of the transpose, is several times slower.)"""
+    d0, d1, d2, e01, e02, e12 = e
+    rows = torch.stack(torch.broadcast_tensors(d0, e01, e02, e01, d1, e12, e02, e12, d2), 0)
+    out = torch.empty((*rows.shape[1:], 3, 3), dtype=rows.dtype, device=rows.device)
+    out.view(*rows.shape[1:], 9).movedim(-1, 0).copy_(rows)
+    return out
+
+
 def _assemble3(sp: Spectrum3, cp: torch.Tensor, ci: torch.Tensor, ck: torch.Tensor) -> torch.Tensor:
     """cp P + ci I + ck K as (..., 3, 3)."""
-    cpt = cp * sp.inv_tr
-    e = [torch.addcmul(ck * sp.rest[i], cpt, sp.adj[i]) for i in range(6)]
-    d0, d1, d2 = e[0] + ci, e[1] + ci, e[2] + ci
-    return torch.stack([d0, e[3], e[4], e[3], d1, e[5], e[4], e[5], d2], -1).unflatten(-1, (3, 3))
+    return matrix3(_combine3(sp.adj, sp.inv_tr, sp.rest, cp, ci, ck))
+
+
+def expm3_entries(x: Sym3) -> tuple[Sym3, torch.Tensor]:
+    """exp of symmetric 3x3 float64 matrices given by their entries (00, 11, 22, 01, 02, 12): the
+    entries of exp(x) by the closed form of `expm`, and the scale of x (...).
+
+    No fallback here: the caller must recompute (e.g. with `expm`) the matrices whose scale is above
+    `_FAST3_MAX_SCALE` or whose result is not finite. Below `_FAST3_MIN_SCALE` the result is exact
+    to rounding (exp(x) = I + x there and the closed form's absolute errors are O(scale))."""
+    lam_iso, lam_a, gap, adj, inv_tr, rest, scale, _, _ = _spectrum3_steps123(x)
+    f_iso, fa, fb = torch.exp(lam_iso), torch.exp(lam_a), torch.exp(lam_a + gap)  # 3 calls: no stacking
+    ci = (fa + fb).mul_(0.5)
+    ck = _quotient(gap, fa, fb, gap > _CLOSE, ci)  # as _dd_exp: f' at the mean is ci
+    # cp P + ci I + ck K (`_combine3`), in place on K
+    cpt = f_iso.sub_(ci).mul_(inv_tr)
+    e = [rest[i].mul_(ck).addcmul_(cpt, adj[i]) for i in range(6)]
+    return (e[0].add_(ci), e[1].add_(ci), e[2].add_(ci), e[3], e[4], e[5]), scale
+
+
+FAST3_MIN_BATCH = 256
+"""The closed form runs about 25 elementwise passes: below this many 3x3 matrices one LAPACK `eigh`
+call is faster (measured crossover 256-300 on this project's CPU machine)."""
 
 
 def _fast3(x: torch.Tensor) -> bool:
@@ -281,6 +364,7 @@ def _fast3(x: torch.Tensor) -> bool:
         and x.shape[-1] == 3
         and x.shape[-2] == 3
         and x.dtype == torch.float64
+        and x.numel() >= 9 * FAST3_MIN_BATCH
         and not (x.requires_grad and torch.is_grad_enabled())
     )
 

@@ -3,7 +3,8 @@
 Every function takes float64 tensors (numpy arrays and lists are accepted and converted) of
 shape (..., d, d); leading dimensions broadcast. With `validate=True` (the default) SPD inputs
 are checked and a `NotSPDError` names the problem; `validate=False` is the fast path for inner
-loops whose inputs are already known to be SPD.
+loops whose inputs are already known to be SPD. `exp_map` of 3x3 inputs (that do not require grad)
+runs entrywise in closed form, validation included (`_exp_map3`), several times faster.
 
 Formulas (S the base point):
     Log_S(X) = S^1/2 logm(S^-1/2 X S^-1/2) S^1/2
@@ -15,17 +16,21 @@ Formulas (S the base point):
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
 
-from manidp.spd.checks import check_spd, check_symmetric
+from manidp.spd.checks import SYMMETRY_RTOL, check_spd, check_symmetric
 from manidp.spd.functions import (
+    _FAST3_MAX_SCALE,
     EIGENVALUE_FLOOR,
     LOG,
     LOG_OVER_X,
+    Sym3,
     SymmetricEig,
     expm,
+    expm3_entries,
     logm,
     sqrtm,
     sqrtm_and_invsqrtm,
@@ -71,11 +76,190 @@ def log_map(base: Any, x: Any, *, validate: bool = True) -> torch.Tensor:
 def exp_map(base: Any, u: Any, *, validate: bool = True) -> torch.Tensor:
     """Exponential map Exp_base(u): (..., d, d) SPD, (..., d, d) symmetric -> (..., d, d) SPD.
 
-    Computed as L expm(L^-1 u L^-T) L^T with base = L L^T (see `log_map`).
+    Computed as L expm(L^-1 u L^-T) L^T with base = L L^T (see `log_map`). For 3x3 inputs that do
+    not require grad, entrywise in closed form (`_exp_map3`), with the same validation.
     """
+    base, u = as_float64(base, "base"), as_float64(u, "u")
+    if _USE_FUSED3 and _fusable3(base, u):
+        out = _exp_map3(base, u)
+        if out is not None:
+            return out
     base, u = _spd(base, "base", validate), _tangent(u, "u", validate)
+    return _exp_map_general(base, u)
+
+
+def _exp_map_general(base: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """exp_map of validated inputs of any size: batched Cholesky, matmuls and `expm`."""
     chol = torch.linalg.cholesky(sym(base))
     return _color(chol, expm(_whiten(chol, u)))
+
+
+# ----------------------------------------------------------------------------------------------
+# fused 3x3 path: Cholesky, whitening, closed-form expm and colouring on the six distinct entries
+
+_USE_FUSED3 = True
+"""Private switch (tests compare the fused 3x3 path with the general one)."""
+_PIVOT_RTOL = 2.0**-40
+"""The fused Cholesky takes a base as positive definite where its pivots exceed this times their
+diagonal entries (about 1e-12: a margin of thousands of rounding errors over LAPACK's verdict).
+Batches with a smaller or non-positive pivot (condition numbers beyond about 1e12 included) take
+the general path, which validates them (or fails) exactly as before."""
+_LOWER = ((0, 0), (1, 1), (2, 2), (1, 0), (2, 0), (2, 1))
+"""The entries of a symmetric 3x3 matrix in the order of `Sym3` (lower triangle)."""
+
+
+def _selection(rows: list[dict[int, float]]) -> torch.Tensor:
+    """(len(rows), 9) matrix with the given {row-major position: coefficient} in each row."""
+    sel = torch.zeros(len(rows), 9, dtype=torch.float64)
+    for k, row in enumerate(rows):
+        for pos, coef in row.items():
+            sel[k, pos] = coef
+    return sel
+
+
+_GATHER3 = _selection(
+    [{3 * i + j: 1.0} for i, j in _LOWER]
+    + [{3 * j + i: 1.0, 3 * i + j: -1.0} for i, j in _LOWER[3:]]
+    + [dict.fromkeys(range(9), 1.0)]
+)
+"""x.view(-1, 9) -> (10, n) rows: the `Sym3` entries 00, 11, 22, 10, 20, 21 of x, then x01 - x10,
+x02 - x20, x12 - x21, and the sum of the entries (finite unless one is not, or it overflows), as
+`_GATHER3 @ x.view(-1, 9).mT`. For finite x the product with this 0 / +-1 matrix is exact but for
+the sum (one entry, or one correctly rounded difference, plus zeros per output), and it is one
+pass of BLAS over the input, faster than indexing into the interleaved entries."""
+_SCATTER3 = _selection([{3 * i + j: 1.0, 3 * j + i: 1.0} for i, j in _LOWER])
+"""(6, n) `Sym3` entries -> (n, 9) row-major symmetric matrices, as `rows.mT @ _SCATTER3` (exact for
+finite entries, as `_GATHER3`)."""
+
+
+FUSED3_MIN_BATCH = 128
+"""Below this many 3x3 pairs the general path (a few LAPACK calls) is faster than the fused one."""
+
+
+def _fusable3(*xs: torch.Tensor) -> bool:
+    return all(
+        x.ndim >= 2
+        and x.shape[-2:] == (3, 3)
+        and x.dtype == torch.float64
+        and x.device.type == "cpu"
+        and x.numel() >= max(1, 9 * FUSED3_MIN_BATCH)
+        and not (x.requires_grad and torch.is_grad_enabled())
+        for x in xs
+    )
+
+
+def _entries3(x: torch.Tensor) -> Sym3 | None:
+    """The `Sym3` entries (...) of sym(x) for (..., 3, 3) x, or None where some entry is not finite
+    (or so large that their sum overflows) or some matrix is not symmetric within the tolerance of
+    `check_symmetric` (the general path then reports or handles them)."""
+    rows = (_GATHER3 @ x.reshape(-1, 9).mT).view(10, *x.shape[:-2])
+    diff = rows[6:9]
+    if not math.isfinite(float(rows[9].sum())):
+        return None
+    asym = float(diff.abs().amax())
+    if asym > 0.0:
+        if asym > SYMMETRY_RTOL:  # a bound on the relative asymmetry (scale >= 1): per matrix then
+            scale = x.abs().amax(dim=(-2, -1)).clamp_min(1.0)
+            if not bool((diff.abs().amax(0) <= SYMMETRY_RTOL * scale).all()):
+                return None
+        rows = torch.cat([rows[:3], torch.add(rows[3:6], diff, alpha=0.5)], 0)  # (x + x^T) / 2
+    return tuple(rows[:6].unbind(0))  # type: ignore[return-value]
+
+
+def _exp_map3(base: torch.Tensor, u: torch.Tensor) -> torch.Tensor | None:
+    """exp_map for (..., 3, 3) float64 inputs, entrywise in closed form; None where some input is
+    not valid, for the general path to report (or, with validate=False, handle) as before.
+
+    The checks, on the data computed anyway: finite entries, symmetry within the tolerance of
+    `check_symmetric` (`_entries3`), and positive definiteness by the pivots of the Cholesky
+    factorization below (with the margin `_PIVOT_RTOL`). Valid inputs whose whitened tangent is
+    outside the closed form's range or whose result is not finite (overflow) are recomputed with
+    the general path, matrix by matrix.
+
+    With base = L L^T and M = L^-1 (both lower triangular, in closed form): C = M u M^T and
+    exp_map = L expm(C) L^T (`expm3_entries`), each a few dozen elementwise ops on (...) tensors;
+    for 10^4 matrices about 5x faster than the general path (batched LAPACK and matmuls of 3x3
+    matrices, and its separate validation, are dominated by per-matrix overhead).
+    """
+    b = _entries3(base)
+    v = _entries3(u) if b is not None else None
+    if b is None or v is None:
+        return None
+    b00, b11, b22, b10, b20, b21 = b
+    u00, u11, u22, u10, u20, u21 = v
+
+    # Cholesky base = L L^T (the operations of LAPACK's unblocked factorization), r_k = 1 / l_kk.
+    # (In-place ops on fresh temporaries and early `del`s keep the working set small: for batches of
+    # 10^4 matrices a fresh tensor per op costs more than the arithmetic.)
+    l00 = torch.sqrt(b00)
+    r0 = torch.reciprocal(l00)
+    l10, l20 = b10 * r0, b20 * r0
+    d1 = torch.addcmul(b11, l10, l10, value=-1.0)
+    l11 = torch.sqrt(d1)
+    r1 = torch.reciprocal(l11)
+    l21 = torch.addcmul(b21, l20, l10, value=-1.0).mul_(r1)
+    d2 = torch.addcmul(b22, l20, l20, value=-1.0).addcmul_(l21, l21, value=-1.0)
+    l22 = torch.sqrt(d2)
+    r2 = torch.reciprocal(l22)
+    # margins of the pivots, d_k - _PIVOT_RTOL b_kk, and min(b00, d1): NaN (non-positive pivots)
+    # propagates through the minimum and the reductions below
+    d1.add_(b11, alpha=-_PIVOT_RTOL)
+    torch.minimum(d1, b00, out=d1)
+    d2.add_(b22, alpha=-_PIVOT_RTOL)
+
+    # M = L^-1: m_kk = r_k, m10 = -n10, m21 = -n21 with n10 = l10 r0 r1, n21 = l21 r1 r2,
+    # m20 = -(m21 l10 + r2 l20) r0 = (n21 l10 - r2 l20) r0
+    n10 = (l10 * r0).mul_(r1)
+    n21 = (l21 * r1).mul_(r2)
+    m20 = (n21 * l10).addcmul_(r2, l20, value=-1.0).mul_(r0)
+
+    # C = M u M^T (lower triangle) from T = M u
+    t10 = (r1 * u10).addcmul_(n10, u00, value=-1.0)
+    t11 = (r1 * u11).addcmul_(n10, u10, value=-1.0)
+    t20 = (m20 * u00).addcmul_(n21, u10, value=-1.0).addcmul_(r2, u20)
+    t21 = (m20 * u10).addcmul_(n21, u11, value=-1.0).addcmul_(r2, u21)
+    t22 = (m20 * u20).addcmul_(n21, u21, value=-1.0).addcmul_(r2, u22)
+    c00 = u00 * (r0 * r0)
+    c22 = t22.mul_(r2).addcmul_(t20, m20).addcmul_(t21, n21, value=-1.0)
+    c21 = t21.mul_(r1).addcmul_(t20, n10, value=-1.0)
+    c20 = t20.mul_(r0)
+    c11 = t11.mul_(r1).addcmul_(t10, n10, value=-1.0)
+    c10 = t10.mul_(r0)
+    del b, v, b00, b11, b22, b10, b20, b21, u00, u11, u22, u10, u20, u21
+    del n10, n21, m20, r0, r1, r2, t10, t11, t20, t21, t22
+
+    (x00, x11, x22, x10, x20, x21), scale = expm3_entries((c00, c11, c22, c10, c20, c21))
+    del c00, c11, c22, c10, c20, c21
+
+    # L X L^T (lower triangle) from T = L X
+    t10 = (l10 * x00).addcmul_(l11, x10)
+    t11 = (l10 * x10).addcmul_(l11, x11)
+    t20 = (l20 * x00).addcmul_(l21, x10).addcmul_(l22, x20)
+    t21 = (l20 * x10).addcmul_(l21, x11).addcmul_(l22, x21)
+    t22 = (l20 * x20).addcmul_(l21, x21).addcmul_(l22, x22)
+    batch = t22.shape
+    e = torch.empty((6, *batch), dtype=t22.dtype)  # the Sym3 entries of the result
+    torch.mul(x00, l00, out=e[0]).mul_(l00)
+    torch.mul(t11, l11, out=e[1]).addcmul_(t10, l10)
+    torch.mul(t22, l22, out=e[2]).addcmul_(t20, l20).addcmul_(t21, l21)
+    torch.mul(t10, l00, out=e[3])
+    torch.mul(t20, l00, out=e[4])
+    torch.mul(t21, l11, out=e[5]).addcmul_(t20, l10)
+    del x00, x11, x22, x10, x20, x21, t10, t11, t20, t21, t22
+
+    # (a non-finite off-diagonal entry of L X L^T makes a diagonal one inf or NaN: only these are summed)
+    d1_min, d2_min, scale_max, e_sum = torch.stack([d1.amin(), d2.amin(), scale.amax(), e[:3].sum()]).tolist()
+    out = (e.view(6, -1).mT @ _SCATTER3).view(*batch, 3, 3)
+    if d1_min > 0.0 and d2_min > 0.0 and scale_max <= _FAST3_MAX_SCALE and math.isfinite(e_sum):
+        return out
+    if not (d1_min > 0.0 and d2_min > 0.0):
+        return None  # not clearly positive definite: the general path validates (or fails) as before
+    # valid inputs, but some whitened tangents are outside the closed form's range or overflow
+    redo = (scale > _FAST3_MAX_SCALE) | ~torch.isfinite(e).all(0)
+    if bool(redo.any()):  # (not where only the sum of the entries overflowed)
+        shape = (*batch, 3, 3)
+        out[redo] = _exp_map_general(base.expand(shape)[redo], u.expand(shape)[redo])
+    return out
 
 
 def _whitened_eig(chol_inv: torch.Tensor, b: torch.Tensor) -> tuple[SymmetricEig, torch.Tensor, torch.Tensor]:
