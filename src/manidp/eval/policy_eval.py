@@ -66,7 +66,6 @@ CONFIG_FILE = "eval_config.json"
 SUMMARY_FILE = "summary.json"
 CONFIG_FORMAT = "manidp.eval.policy_eval"
 RECORD_KEYS = ("seed", "success", "tci", "bme_distance", "difficulty", "steps", "wall_s")
-ACTION_LAYOUT = "[left joints 1..6, left gripper, right joints 1..6, right gripper]"
 
 
 @dataclass
@@ -195,17 +194,10 @@ class EpisodeRunner:
             action = policy.select_action(obs, generator=gen)
             if isinstance(action, torch.Tensor):
                 action = action.detach().cpu().numpy()
-            a = np.asarray(action, dtype=np.float64)
-            if a.shape != (14,):
-                raise ShapeError(
-                    f"policy {self.name!r} returned an action of shape {a.shape} at step {step} of seed "
-                    f"{seed}; expected shape (14,) {ACTION_LAYOUT}"
-                )
-            if not np.isfinite(a).all():
-                raise InvalidInputError(
-                    f"policy {self.name!r} returned NaN or inf at step {step} of seed {seed} "
-                    f"(indices {np.flatnonzero(~np.isfinite(a)).tolist()})"
-                )
+            try:
+                a = env.check_action(action)  # the environment's own checks, with the episode's context
+            except (ShapeError, InvalidInputError) as err:
+                raise type(err)(f"policy {self.name!r} at step {step} of seed {seed}: {err}") from err
             step += 1
             return a
 

@@ -215,8 +215,8 @@ class BimanualEnv(gym.Env):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (14,):
             raise ShapeError(
-                f"action must have 14 values [left joints 1..6, left gripper, right joints 1..6, "
-                f"right gripper], got shape {a.shape}"
+                f"action has shape {a.shape}; expected shape (14,), the 14 values [left joints 1..6, "
+                "left gripper, right joints 1..6, right gripper]"
             )
         if not np.isfinite(a).all():
             raise InvalidInputError(
