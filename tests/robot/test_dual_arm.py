@@ -259,3 +259,21 @@ def test_from_urdf_jacobian_matches_finite_differences(tmp_path):
     # the first joint's axis is z of the frame after the mount and the origin rotation
     tl = arm.fk(torch.zeros(4))[0]
     assert tl.shape == (4, 4)
+
+
+def test_setting_a_chain_base_or_tool_moves_its_kinematics(aloha):
+    """The forward pass folds base and tool into constants; assigning them must refresh those."""
+    from manidp.robot.chain import KinematicChain
+
+    c = aloha.chain
+    chain = KinematicChain(c.fixed, c.axes, base=c.base, tool=c.tool)
+    q = aloha.arm_joints(aloha.home + 0.3)
+    before = chain.fk(q)
+    shift = torch.eye(4, dtype=torch.float64)
+    shift[:3, :3] = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    shift[:3, 3] = torch.tensor([0.1, -0.2, 0.3], dtype=torch.float64)
+    tool = torch.eye(4, dtype=torch.float64)
+    tool[:3, 3] = torch.tensor([0.0, 0.0, 0.05], dtype=torch.float64)
+    chain.base = shift @ c.base
+    chain.tool = c.tool @ tool
+    assert torch.allclose(chain.fk(q), shift @ before @ tool, atol=1e-12)

@@ -53,17 +53,61 @@ class KinematicChain:
         if tuple(axes.shape) != want:
             raise ShapeError(f"axes must be {want} to match fixed, got {tuple(axes.shape)}")
         chains = fixed.shape[:-3]
-        eye = torch.eye(4, dtype=torch.float64).expand(*chains, 4, 4)
         self.fixed = fixed
         self.axes = axes / torch.linalg.norm(axes, dim=-1, keepdim=True)
-        self.base = eye.clone() if base is None else as_float64(base, "base").expand(*chains, 4, 4).clone()
-        self.tool = eye.clone() if tool is None else as_float64(tool, "tool").expand(*chains, 4, 4).clone()
         self.joint_names = tuple(joint_names) if joint_names is not None else None
-        # local transform of joint i: F_i [R(a_i, q) 0; 0 1] = F_i + sin(q) F_i K_i + (1 - cos q) F_i K_i^2
-        # with K_i = skew(a_i) (Rodrigues), as 4x4 constants so that FK needs no concatenation
+        self._base = self._pose(base, "base", chains)
+        self._tool = self._pose(tool, "tool", chains)
+        self._prepare()
+
+    @staticmethod
+    def _pose(pose: object | None, name: str, chains: tuple[int, ...]) -> torch.Tensor:
+        if pose is None:
+            return torch.eye(4, dtype=torch.float64).expand(*chains, 4, 4).clone()
+        return as_float64(pose, name).expand(*chains, 4, 4).clone()
+
+    @property
+    def base(self) -> torch.Tensor:
+        """(*chains, 4, 4) world pose of each chain's root."""
+        return self._base
+
+    @base.setter
+    def base(self, pose: object) -> None:
+        self._base = self._pose(pose, "base", self.chain_shape)
+        self._prepare()
+
+    @property
+    def tool(self) -> torch.Tensor:
+        """(*chains, 4, 4) end-effector point in the last joint's frame."""
+        return self._tool
+
+    @tool.setter
+    def tool(self, pose: object) -> None:
+        self._tool = self._pose(pose, "tool", self.chain_shape)
+        self._prepare()
+
+    def _prepare(self) -> None:
+        """Constants of the forward pass. By Rodrigues (K_i = skew(a_i) as a 4x4), joint i's local
+        transform F_i [R(a_i, q) 0; 0 1] = F_i + sin(q) F_i K_i + (1 - cos q) F_i K_i^2 is
+        C_i + sin(q) S_i + cos(q) K'_i with constant 4x4s, the base pose folded into joint 1's."""
+        n = self.n_joints
         k = torch.zeros(*self.axes.shape[:-1], 4, 4, dtype=torch.float64)
         k[..., :3, :3] = skew(self.axes)
-        self._fk1, self._fk2 = self.fixed @ k, self.fixed @ k @ k
+        fk1 = self.fixed @ k
+        fk2 = fk1 @ k
+        const = self.fixed + fk2  # (*chains, n, 4, 4)
+        coef = torch.stack([fk1, -fk2], -3)  # (*chains, n, 2, 4, 4)
+        const[..., 0, :, :] = self._base @ const[..., 0, :, :]
+        coef[..., 0, :, :, :] = self._base[..., None, :, :] @ coef[..., 0, :, :, :]
+        self._local_const = const.reshape(*self.chain_shape, n, 16)
+        self._local_sin, self._local_cos = coef.reshape(*self.chain_shape, n, 2, 16).unbind(-2)
+        self._axis_columns = self.axes[..., None]  # (*chains, n, 3, 1)
+
+    def rodrigues_constants(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(C (*chains, n, 16), S (*chains, n, 2, 16)) with joint i's local transform, flattened
+        row-major, C_i + sin(q_i) S_i0 + cos(q_i) S_i1, the base pose folded into joint 1's: the
+        product of the n local transforms is the world pose of the last joint's frame."""
+        return self._local_const, torch.stack([self._local_sin, self._local_cos], -2)
 
     @property
     def n_joints(self) -> int:
@@ -88,18 +132,17 @@ class KinematicChain:
         return self._frames(self.check_q(q))
 
     def _frames(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        s, c = torch.sin(q)[..., None, None], torch.cos(q)[..., None, None]
-        local = self.fixed + s * self._fk1 + (1 - c) * self._fk2  # (..., n, 4, 4)
-        batch = q.shape[:-1]
+        n, batch = self.n_joints, q.shape[:-1]
+        s, c = torch.sin(q)[..., None], torch.cos(q)[..., None]
+        local = torch.addcmul(torch.addcmul(self._local_const, s, self._local_sin), c, self._local_cos)
         # flat batches and plain bmm: the products are tiny, so dispatch overhead is what counts
-        local = local.reshape(-1, self.n_joints, 4, 4)
-        pose = self.base.expand(*batch, 4, 4).reshape(-1, 4, 4)
-        frames = []
-        for i in range(self.n_joints):
-            pose = torch.bmm(pose, local[:, i])
+        joints = local.reshape(-1, n, 4, 4).unbind(1)
+        pose, frames = joints[0], [joints[0]]
+        for local_i in joints[1:]:
+            pose = torch.bmm(pose, local_i)
             frames.append(pose)
-        ee = torch.bmm(pose, self.tool.expand(*batch, 4, 4).reshape(-1, 4, 4))
-        return torch.stack(frames, -3).reshape(*batch, self.n_joints, 4, 4), ee.reshape(*batch, 4, 4)
+        ee = torch.matmul(pose.reshape(*batch, 4, 4), self._tool)
+        return torch.stack(frames, -3).reshape(*batch, n, 4, 4), ee
 
     def kinematics(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """End-effector rotation (..., 3, 3), position (..., 3) and geometric Jacobian (..., 6, n).
@@ -148,10 +191,6 @@ def _axial(m: torch.Tensor) -> torch.Tensor:
     )
 
 
-def _exclusive_cumsum(x: torch.Tensor, dim: int) -> torch.Tensor:
-    return torch.cumsum(x, dim) - x
-
-
 def chain_columns(
     chain: KinematicChain, q: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -159,7 +198,7 @@ def chain_columns(
     end-effector rotation (..., 3, 3) and position (..., 3), for a checked q (..., n)."""
     with torch.no_grad():
         frames, ee = chain._frames(q)
-        z = (frames[..., :3, :3] * chain.axes[..., None, :]).sum(-1)  # R_i a_i
+        z = torch.matmul(frames[..., :3, :3], chain._axis_columns).squeeze(-1)  # R_i a_i
         v = torch.linalg.cross(z, ee[..., None, :3, 3] - frames[..., :3, 3], dim=-1)
     return z, v, ee[..., :3, :3], ee[..., :3, 3]
 
