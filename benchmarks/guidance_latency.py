@@ -1,11 +1,11 @@
 """Latency of one action chunk, unguided (DP) and manipulability-guided (ManiDP), CPU preset.
 
-    python benchmarks/guidance_latency.py [--json] [--preset cpu] [--repeats 20]
+    python benchmarks/guidance_latency.py [--json] [--preset cpu] [--kind bam|brm] [--repeats 40]
 
 Both sample a (16, 14) chunk with 10 DDIM steps at batch 1 from the same (untrained) network; the
 guided one adds, per step, G_B and its gradient for the 16 configurations through the ALOHA
-kinematics (BAM against an SPD-GMR profile prepared once per chunk). Median times over
-interleaved pairs of runs, CPU.
+kinematics (BAM or BRM against an SPD-GMR profile prepared once per chunk; the compiled
+`CostKernel`). Median times over interleaved pairs of runs, CPU.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--kind", choices=("bam", "brm"), default="bam", help="ellipsoid (default bam)")
     parser.add_argument("--repeats", type=int, default=40, help="interleaved pairs timed (default 40)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
@@ -46,9 +47,15 @@ def main() -> None:
     policy = DiffusionPolicy(config, norms).eval()
     rng = np.random.default_rng(0)
     q = home + rng.normal(0, 0.2, size=(60, 14))
-    profile = SPDGMM(5).fit(np.arange(60) * 0.1, arm.bam(torch.from_numpy(q)).numpy())
+    ellipsoids = arm.bam(torch.from_numpy(q)) if args.kind == "bam" else arm.brm(torch.from_numpy(q))
+    profile = SPDGMM(5).fit(np.arange(60) * 0.1, ellipsoids.numpy())
     guidance = ManipulabilityGuidance(
-        arm, profile, norms["action"], GuidanceConfig(scale=1.0), config.horizon, config.n_obs_steps
+        arm,
+        profile,
+        norms["action"],
+        GuidanceConfig(scale=1.0, kind=args.kind),
+        config.horizon,
+        config.n_obs_steps,
     )
     obs = {
         "obs/qpos": torch.as_tensor(q[None, :2], dtype=torch.float32),
@@ -80,12 +87,16 @@ def main() -> None:
         "guided_ms": times["guided"],
         "ratio": times["guided"] / times["unguided"],
         "preset": args.preset,
+        "kind": args.kind,
         "torch_threads": torch.get_num_threads(),
     }
     if args.json:
         print(json.dumps(report))
         return
-    print(f"preset {args.preset}, batch 1, 10 DDIM steps, torch threads {report['torch_threads']}, CPU")
+    print(
+        f"preset {args.preset}, {args.kind}, batch 1, 10 DDIM steps, "
+        f"torch threads {report['torch_threads']}, CPU"
+    )
     print(
         f"unguided {report['unguided_ms']:.1f} ms   guided {report['guided_ms']:.1f} ms   "
         f"ratio {report['ratio']:.3f}"

@@ -22,7 +22,8 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from manidp.manipulability import manipulability_cost
+from manidp.manipulability import manipulability_cost, manipulability_cost_and_grad
+from manidp.manipulability.cost_kernel import CostKernel
 from manidp.robot import DualArm
 from manidp.spd import DistanceReference
 
@@ -161,6 +162,18 @@ def main() -> None:
         report[f"cost_grad_{kind}_1thread_ms"] = 1e3 * timed(guided, runs=15, inner=50)
         torch.set_num_threads(threads)
 
+    # the compiled kernel of guided sampling (the first call compiles or loads the cache)
+    qa = arm.arm_joints(q).numpy()
+    for kind in targets:
+        kernel = CostKernel(arm, kind)
+        chol_inv = references[kind].chol_inv.numpy()
+        kernel(qa, chol_inv)
+        report[f"kernel_{kind}_ms"] = 1e3 * timed(lambda k=kernel, c=chol_inv: k(qa, c), runs=15, inner=200)
+        _, reference_grad = manipulability_cost_and_grad(arm, q, references[kind], kind=kind)
+        kernel_grad = kernel(qa, chol_inv)[1].reshape(args.horizon, -1)
+        arm_grad = reference_grad[:, arm._arm_index].numpy()
+        report[f"kernel_{kind}_max_abs_diff"] = float(np.abs(kernel_grad - arm_grad).max())
+
     qn, tn = q.numpy(), targets["bam"].numpy()
     # the loop's gradient agrees with autograd (a check that both do the same work)
     x = q.clone().requires_grad_()
@@ -204,6 +217,11 @@ def main() -> None:
     print(
         f"  with 1 torch thread: BAM {report['cost_grad_bam_1thread_ms']:.3f} ms, "
         f"BRM {report['cost_grad_brm_1thread_ms']:.3f} ms"
+    )
+    print(
+        f"  compiled CostKernel (guided sampling): BAM {report['kernel_bam_ms']:.3f} ms, "
+        f"BRM {report['kernel_brm_ms']:.3f} ms (gradients agree to "
+        f"{max(report['kernel_bam_max_abs_diff'], report['kernel_brm_max_abs_diff']):.1e})"
     )
     print(f"batched ellipsoids for {args.configs} configurations (loop timed on {n_loop}, scaled):")
     for kind in ("bam", "brm"):

@@ -27,7 +27,8 @@ import torch
 
 from manidp.data.normalizer import MinMaxNormalizer
 from manidp.learning.spd_gmm import SPDGMM
-from manidp.manipulability.cost import manipulability_cost, manipulability_cost_and_grad
+from manidp.manipulability.cost import manipulability_cost
+from manidp.manipulability.cost_kernel import CostKernel
 from manidp.robot.dual_arm import DualArm
 from manidp.spd.riemann import DistanceReference
 
@@ -80,9 +81,15 @@ class ManipulabilityGuidance:
         )
         self.reference: DistanceReference | None = None
         scale, offset, constant = action_normalizer._scale_offset(torch.zeros(1, dtype=torch.float64))
-        if bool(constant[torch.as_tensor(arm._arm_index)].any()):
+        arm_index = arm._arm_index
+        if bool(constant[arm_index].any()):
             raise ValueError("the action normaliser has constant arm joints; guidance needs their range")
-        self._scale, self._offset = scale, offset
+        # the gradient is compiled (CostKernel) and reads the arm joints straight off the normalised
+        # actions y: q = (y - offset) / scale, less the arm's q_offset
+        inv_scale = (1.0 / scale[arm_index]).numpy()
+        bias = -offset[arm_index].numpy() * inv_scale - arm.q_offset.reshape(-1).numpy()
+        self._kernel = CostKernel(arm, config.kind, layout=(arm_index.numpy(), inv_scale, bias))
+        self._chol_inv: np.ndarray | None = None
 
     def prepare(self, episode_step: int) -> None:
         """Targets B_hat(t_k) of the chunk about to be sampled at `episode_step` (control steps)."""
@@ -90,6 +97,7 @@ class ManipulabilityGuidance:
         t = np.clip(k * self.config.dt, *self.t_range)
         idx = np.rint(t / self.config.dt).astype(int).clip(0, len(self._grid.matrix) - 1)
         self.reference = self._grid[torch.as_tensor(idx)]
+        self._chol_inv = self.reference.chol_inv.numpy()
 
     def cost(self, actions_normalized: torch.Tensor) -> torch.Tensor:
         """G_B per sample: (B, horizon, 14) normalised actions -> (B,), differentiable."""
@@ -99,25 +107,23 @@ class ManipulabilityGuidance:
         return manipulability_cost(self.arm, q, self.reference, kind=self.config.kind).sum(-1)
 
     def gradient(self, actions_normalized: torch.Tensor) -> torch.Tensor:
-        """g = -grad G_B, clipped as configured: (B, horizon, 14).
+        """g = -grad G_B, clipped as configured: (B, horizon, 14), on the input's device and dtype.
 
-        Computed by hand (the cost's closed-form gradient times the un-normaliser's diagonal
-        Jacobian), not by autograd: this runs at every denoising step.
+        Computed by hand (`CostKernel`: the cost's closed-form gradient, compiled, times the
+        un-normaliser's diagonal Jacobian), not by autograd: this runs at every denoising step.
         """
-        if self.reference is None:
+        if self.reference is None or self._chol_inv is None:
             raise RuntimeError("call prepare(episode_step) before sampling with guidance")
-        y = actions_normalized.detach().double()
-        q = (y - self._offset) / self._scale
-        _, grad_q = manipulability_cost_and_grad(
-            self.arm, q, self.reference, kind=self.config.kind, validate=False
-        )
-        g = -grad_q / self._scale
+        x = actions_normalized.detach()
+        y = (x if x.dtype in (torch.float32, torch.float64) else x.float()).cpu().numpy()
+        _, g = self._kernel(y, self._chol_inv)  # dG_B/dy, zero for the grippers
+        np.negative(g, out=g)
         if self.config.clip == "value":
-            g = g.clamp(-self.config.clip_value, self.config.clip_value)
+            np.clip(g, -self.config.clip_value, self.config.clip_value, out=g)
         elif self.config.clip == "norm":
-            norm = g.flatten(1).norm(dim=-1).clamp_min(1e-12)[:, None, None]
-            g = g * torch.clamp(self.config.clip_value / norm, max=1.0)
-        return g.to(actions_normalized.dtype)
+            norm = np.sqrt((g.astype(np.float64) ** 2).sum((-2, -1), keepdims=True)).clip(min=1e-12)
+            g *= np.minimum(self.config.clip_value / norm, 1.0).astype(g.dtype)
+        return torch.from_numpy(g).to(x.device, x.dtype)
 
     def step_hook(self, scheduler):
         """The hook for `DiffusionPolicy.sample_normalized(..., step_hook=...)` using `scheduler` (DDIM)."""
