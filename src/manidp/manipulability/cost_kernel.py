@@ -44,7 +44,7 @@ class CostKernel:
     the inverse Cholesky factors of the targets (`DistanceReference.chol_inv`), whose batch is q's
     or a trailing part of it; returns value (...) float64 and the gradient in q's shape and dtype.
     Values are not checked for finiteness: this is for loops whose inputs are known good.
-    The first call for a dtype compiles (then cached on disk).
+    The first call compiles (about 10 s; then cached on disk).
     """
 
     def __init__(
@@ -82,8 +82,7 @@ class CostKernel:
 
     def __call__(self, q: Any, chol_inv: Any) -> tuple[np.ndarray, np.ndarray]:
         q = np.asarray(q)
-        if q.dtype not in (np.float32, np.float64):
-            q = q.astype(np.float64)
+        dtype = q.dtype if q.dtype in (np.float32, np.float64) else np.dtype(np.float64)
         if self._width is None:
             if q.ndim < 2 or q.shape[-2:] != (2, self.n):
                 raise ShapeError(f"q must be (..., 2, {self.n}) arm joints, got shape {q.shape}")
@@ -100,7 +99,10 @@ class CostKernel:
                 li = np.broadcast_to(li, (*batch, 3, 3))
             except ValueError as err:
                 raise ShapeError(f"chol_inv {li.shape} does not broadcast against q's batch {batch}") from err
-        flat = np.ascontiguousarray(q.reshape(-1, q.shape[-1] if self._width else 2 * self.n))
+        # one compiled specialisation (float64), whatever the input's precision
+        flat = np.ascontiguousarray(
+            q.reshape(-1, q.shape[-1] if self._width else 2 * self.n), dtype=np.float64
+        )
         value = np.empty(flat.shape[0])
         grad = np.empty_like(flat)
         _cost_and_grad(
@@ -108,7 +110,7 @@ class CostKernel:
             self._const, self._coef_sin, self._coef_cos, self._axes, self._tool, self._w,
             self.kind == "brm", self.eps, EIGENVALUE_FLOOR, value, grad,
         )  # fmt: skip
-        return value.reshape(batch), grad.reshape(q.shape)
+        return value.reshape(batch), grad.reshape(q.shape).astype(dtype, copy=False)
 
 
 @numba.njit(cache=True)
