@@ -30,7 +30,7 @@ def plot_eigenvalue_profiles(
     t_demo, x_demo, t_query = _np(t_demo), _np(x_demo), _np(t_query)
     d = x_demo.shape[-1]
     ev_demo = np.linalg.eigvalsh(x_demo)[..., ::-1]
-    fig, axes = plt.subplots(1, d, figsize=(4.2 * d, 3.4), sharex=True)
+    fig, axes = plt.subplots(1, d, figsize=(4.2 * d, 3.4), sharex=True, layout="constrained")
     axes = np.atleast_1d(axes)
     for i, ax in enumerate(axes):
         for j in range(t_demo.shape[0]):
