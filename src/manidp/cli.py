@@ -535,7 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="dp, or manidp: the same training, saved with --profile and guidance settings (default dp)",
     )
     p.add_argument("--profile", type=Path, default=None, help="SPD-GMR profile JSON (for --policy manidp)")
-    p.add_argument("--scale", type=float, default=1.0, help="guidance scale lambda for manidp (default 1)")
+    p.add_argument("--scale", type=float, default=0.5, help="guidance scale lambda for manidp (default 0.5)")
     p.add_argument("--preset", default="cpu", choices=["cpu", "paper"], help="network size (default cpu)")
     p.add_argument("--down-dims", default=None, help="UNet widths overriding the preset, e.g. 32,64")
     p.add_argument(

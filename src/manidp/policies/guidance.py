@@ -38,7 +38,11 @@ CLIPS = ("value", "norm", None)
 
 @dataclass
 class GuidanceConfig:
-    scale: float = 1.0
+    """Guided sampling's settings. The default scale 0.5 did best on both end-to-end benchmarks
+    at the CPU preset (box lifting and plate wiping, 50 episodes each: see the README); 2 and more
+    over-steer the early, high-variance steps."""
+
+    scale: float = 0.5
     variant: str = "mean"
     clip: str | None = "value"
     clip_value: float = 1.0
