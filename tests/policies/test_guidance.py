@@ -75,3 +75,21 @@ def test_mean_variant_leaves_the_last_step_alone(dataset, profile):  # noqa: F81
     last, first = scheduler.timesteps[-1], scheduler.timesteps[0]
     assert torch.equal(hook(x, x, last, torch.zeros_like(x)), x)
     assert not torch.equal(hook(x, x, first, torch.zeros_like(x)), x)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_gradient_clipping_by_value_and_by_norm(dataset, profile, dtype):  # noqa: F811
+    a = (0.5 * torch.randn(3, 16, 14, generator=torch.Generator().manual_seed(4))).to(dtype)
+    raw = _guidance(dataset, profile, clip=None)[1].gradient(a)
+    assert raw.dtype == dtype and raw.shape == a.shape
+    by_value = _guidance(dataset, profile, clip="value", clip_value=0.05)[1].gradient(a)
+    assert torch.equal(by_value, raw.clamp(-0.05, 0.05))
+    limit = 0.5 * float(raw[0].norm())
+    by_norm = _guidance(dataset, profile, clip="norm", clip_value=limit)[1].gradient(a)
+    norms = by_norm.flatten(1).norm(dim=-1)
+    assert bool((norms <= limit * (1 + 1e-5)).all())
+    # each sample is rescaled, not bent: parallel to its unclipped gradient, untouched when short
+    cosine = torch.nn.functional.cosine_similarity(by_norm.flatten(1), raw.flatten(1), dim=-1)
+    assert torch.allclose(cosine, torch.ones_like(cosine), atol=1e-5)
+    short = raw.flatten(1).norm(dim=-1) <= limit
+    assert torch.allclose(by_norm[short], raw[short], rtol=1e-6)
