@@ -1,7 +1,7 @@
 """G_B per configuration and its gradient, compiled (numba): guided sampling's inner loop.
 
 At the guidance's sizes (one chunk: 16 configurations of two 6-joint arms) a tensor library is
-bound by the cost of launching its ~100 small operations, not by arithmetic, and inside the
+bound by the cost of launching its hundreds of tiny operations, not by arithmetic, and inside the
 sampling loop each launch also finds its caches cold after the UNet. This kernel does the whole
 computation per configuration in one compiled call: the forward kinematics of `KinematicChain`,
 the Jacobian columns, BAM or BRM, the affine-invariant distance to the target (a 3x3 Jacobi
