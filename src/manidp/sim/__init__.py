@@ -25,9 +25,18 @@ def make(
     seed: int | None = None,
     cameras: tuple[str, ...] = (),
     image_size: tuple[int, int] = (240, 320),
+    torque_scale: float = 1.0,
+    speed_scale: float = 1.0,
 ) -> BimanualEnv:
-    """The gymnasium environment of `task` (one of `TASKS`)."""
-    return BimanualEnv(task, seed=seed, cameras=cameras, image_size=image_size)
+    """The gymnasium environment of `task` (one of `TASKS`); see `BimanualEnv` for the scales."""
+    return BimanualEnv(
+        task,
+        seed=seed,
+        cameras=cameras,
+        image_size=image_size,
+        torque_scale=torque_scale,
+        speed_scale=speed_scale,
+    )
 
 
 __all__ = ["GYM_IDS", "TASKS", "BimanualEnv", "make", "make_expert"]

@@ -54,7 +54,15 @@ class BimanualEnv(gym.Env):
         seed: int | None = None,
         cameras: tuple[str, ...] = (),
         image_size: tuple[int, int] = (240, 320),
+        torque_scale: float = 1.0,
+        speed_scale: float = 1.0,
     ) -> None:
+        """`torque_scale` / `speed_scale` multiply the arm joints' torque limits (actuator force
+        ranges) and speed limits: the mechanism checks raise the limit a task blames (e.g. tenfold)
+        and expect the incompatible posture to succeed."""
+        for name, value in (("torque_scale", torque_scale), ("speed_scale", speed_scale)):
+            if not (np.isfinite(value) and value > 0):
+                raise InvalidInputError(f"{name} must be a finite number > 0, got {value}")
         if isinstance(task, str):
             if task not in TASKS:
                 raise InvalidInputError(f"unknown task {task!r}; expected one of {sorted(TASKS)}")
@@ -70,6 +78,7 @@ class BimanualEnv(gym.Env):
                 k = ARM_JOINTS.index(joint)
                 act.gainprm[0] = ARM_KP[k]
                 act.biasprm[1:3] = [-ARM_KP[k], -ARM_KV[k]]
+                act.forcerange = np.asarray(act.forcerange) * torque_scale
         for joint in spec.joints:
             if joint.name.split("/")[-1] in ARM_JOINTS:
                 joint.frictionloss = JOINT_FRICTION
@@ -98,7 +107,8 @@ class BimanualEnv(gym.Env):
         )
         self._lower = self.arm.limits.lower.reshape(-1).numpy()
         self._upper = self.arm.limits.upper.reshape(-1).numpy()
-        self._vmax = self.arm.limits.velocity.reshape(-1).numpy()
+        self._vmax = self.arm.limits.velocity.reshape(-1).numpy() * speed_scale
+        self.torque_scale, self.speed_scale = float(torque_scale), float(speed_scale)
         self._directions = torch.tensor(task.info.directions, dtype=torch.float64)
         self._demands = torch.tensor(task.info.demands, dtype=torch.float64)
         low = np.concatenate([self._lower[:6], [0.0], self._lower[6:], [0.0]])
