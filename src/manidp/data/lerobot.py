@@ -1,0 +1,457 @@
+"""LeRobot datasets v2.1 and v3.0 read with pyarrow (videos with PyAV), and written as v3.0, without
+the `lerobot` package.
+
+    meta/info.json         codebase_version, fps, features {key: {dtype, shape, names}}, data_path,
+                           video_path, chunks_size
+    v3.0: data/chunk-XXX/file-YYY.parquet           many episodes per file (rows carry
+                                                    episode_index and the global index)
+          meta/episodes/chunk-XXX/file-YYY.parquet  per episode: data/chunk_index, data/file_index,
+                                                    dataset_from_index, dataset_to_index, and per
+                                                    camera videos/<key>/{chunk_index, file_index,
+                                                    from_timestamp, to_timestamp}
+          videos/<key>/chunk-XXX/file-YYY.mp4       episodes one after another
+    v2.1: data/chunk-XXX/episode_NNNNNN.parquet, meta/episodes.jsonl, meta/tasks.jsonl,
+          videos/chunk-XXX/<key>/episode_NNNNNN.mp4
+
+Keys used here: observation.state (qpos), action, observation.velocity (qvel), observation.effort,
+observation.object_state and observation.bme (this package's, 9 values row-major), and the cameras
+observation.images.<camera> (dtype video, or image bytes in the parquet file).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from manidp.data.recorded import RecordedEpisode
+from manidp.data.video_io import decode_video, encode_video
+from manidp.errors import FileFormatError, InvalidInputError
+from manidp.utils.io import read_json
+
+STATE, ACTION = "observation.state", "action"
+OPTIONAL = {
+    "qvel": "observation.velocity",
+    "effort": "observation.effort",
+    "object_state": "observation.object_state",
+    "bme": "observation.bme",
+}
+IMAGE_PREFIX = "observation.images."
+V3_DATA = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+V3_VIDEO = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+V3_EPISODES = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+
+
+def is_lerobot_dataset(root: str | Path) -> bool:
+    return (Path(root) / "meta" / "info.json").is_file()
+
+
+def read_lerobot(
+    root: str | Path,
+    cameras: tuple[str, ...] | None = (),
+    camera_map: dict[str, str] | None = None,
+    episodes: list[int] | None = None,
+    state_key: str = STATE,
+    action_key: str = ACTION,
+) -> list[RecordedEpisode]:
+    """Episodes of a LeRobot dataset (v2.0, v2.1 or v3.0) at its recording rate.
+
+    cameras: names (after `camera_map`, which maps the part after `observation.images.`) to load;
+    None loads all, () none. episodes: which episode indices (default all).
+    """
+    import pyarrow.parquet as pq
+
+    root = Path(root)
+    info = read_json(root / "meta" / "info.json", "LeRobot info")
+    version = str(info.get("codebase_version", ""))
+    if not version.startswith(("v2", "v3")):
+        raise FileFormatError(f"{root}/meta/info.json: codebase_version {version!r} is not v2.x or v3.0")
+    for key in ("fps", "features"):
+        if key not in info:
+            raise FileFormatError(f"{root}/meta/info.json lacks the key {key!r}")
+    features: dict[str, Any] = info["features"]
+    for key in (state_key, action_key):
+        if key not in features:
+            raise FileFormatError(f"{root}: feature {key!r} missing; features are {sorted(features)}")
+    camera_map = dict(camera_map or {})
+    cams = {
+        camera_map.get(k[len(IMAGE_PREFIX) :], k[len(IMAGE_PREFIX) :]): k
+        for k in features
+        if k.startswith(IMAGE_PREFIX)
+    }
+    wanted = list(cams) if cameras is None else list(cameras)
+    absent = [c for c in wanted if c not in cams]
+    if absent:
+        raise FileFormatError(f"{root} has no camera(s) {absent}; its cameras are {sorted(cams)}")
+    fps = float(info["fps"])
+    table_cache: dict[Path, Any] = {}
+
+    def table(path: Path):
+        if path not in table_cache:
+            if not path.is_file():
+                raise FileFormatError(f"{root}: data file {path.relative_to(root)} is missing")
+            try:
+                table_cache[path] = pq.read_table(path)
+            except Exception as err:  # pyarrow raises ArrowInvalid / OSError for corrupt files
+                raise FileFormatError(f"{path} is not a readable parquet file ({err})") from err
+        return table_cache[path]
+
+    meta = _episodes_v3(root) if version.startswith("v3") else _episodes_v2(root, info)
+    chosen = sorted(meta) if episodes is None else list(episodes)
+    unknown = [e for e in chosen if e not in meta]
+    if unknown:
+        raise InvalidInputError(f"{root} has no episode(s) {unknown}; it holds {len(meta)} episodes")
+    tasks = _tasks(root, version)
+    out = []
+    for ep in chosen:
+        m = meta[ep]
+        if version.startswith("v3"):
+            path = root / info.get("data_path", V3_DATA).format(
+                chunk_index=int(m["data/chunk_index"]), file_index=int(m["data/file_index"])
+            )
+        else:
+            chunk = ep // int(info.get("chunks_size", 1000))
+            path = root / info["data_path"].format(episode_chunk=chunk, episode_index=ep)
+        rows = _episode_rows(table(path), ep, m, path)
+        source = f"{root}#episode{ep}"
+        arrays = {
+            name: _column(rows, key, path) for name, key in OPTIONAL.items() if key in rows.column_names
+        }
+        if "bme" in arrays:
+            arrays["bme"] = arrays["bme"].reshape(-1, 3, 3)
+        images = {}
+        for cam in wanted:
+            key = cams[cam]
+            if features[key].get("dtype") == "video":
+                images[cam] = _video_frames(root, info, version, key, ep, m, fps, rows.num_rows)
+            else:
+                images[cam] = _image_column(rows, key, path)
+        task_index = rows.column("task_index")[0].as_py() if "task_index" in rows.column_names else None
+        attrs = {"lerobot_episode_index": ep, "task": tasks.get(task_index, "")}
+        out.append(
+            RecordedEpisode(
+                qpos=_column(rows, state_key, path),
+                action=_column(rows, action_key, path),
+                fps=fps,
+                source=source,
+                images=images,
+                attrs=attrs,
+                **arrays,
+            )
+        )
+    return out
+
+
+def _episodes_v3(root: Path) -> dict[int, dict[str, Any]]:
+    import pyarrow.parquet as pq
+
+    files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
+    if not files:
+        raise FileFormatError(f"{root}: no meta/episodes/chunk-*/file-*.parquet (LeRobot v3.0 expected)")
+    meta = {}
+    for f in files:
+        try:
+            rows = pq.read_table(f).to_pylist()
+        except Exception as err:
+            raise FileFormatError(f"{f} is not a readable parquet file ({err})") from err
+        for row in rows:
+            missing = [k for k in ("episode_index", "data/chunk_index", "data/file_index") if k not in row]
+            if missing:
+                raise FileFormatError(f"{f} lacks the column(s) {missing}")
+            meta[int(row["episode_index"])] = row
+    return meta
+
+
+def _episodes_v2(root: Path, info: dict[str, Any]) -> dict[int, dict[str, Any]]:
+    if "data_path" not in info:
+        raise FileFormatError(f"{root}/meta/info.json lacks the key 'data_path'")
+    path = root / "meta" / "episodes.jsonl"
+    if not path.is_file():
+        raise FileFormatError(f"{root}: no meta/episodes.jsonl (LeRobot v2.x expected)")
+    meta = {}
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if line.strip():
+            try:
+                row = json.loads(line)
+                meta[int(row["episode_index"])] = row
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+                raise FileFormatError(f"{path} line {n} is not an episode record ({err})") from err
+    return meta
+
+
+def _tasks(root: Path, version: str) -> dict[int, str]:
+    if version.startswith("v3"):
+        path = root / "meta" / "tasks.parquet"
+        if not path.is_file():
+            return {}
+        import pyarrow.parquet as pq
+
+        t = pq.read_table(path)
+        if "task_index" not in t.column_names:
+            return {}
+        name = "task" if "task" in t.column_names else "__index_level_0__"
+        if name not in t.column_names:
+            return {}
+        return dict(zip(t.column("task_index").to_pylist(), t.column(name).to_pylist(), strict=True))
+    path = root / "meta" / "tasks.jsonl"
+    if not path.is_file():
+        return {}
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return {int(r["task_index"]): str(r["task"]) for r in rows if "task_index" in r and "task" in r}
+
+
+def _episode_rows(table, ep: int, m: dict[str, Any], path: Path):
+    import pyarrow.compute as pc
+
+    if "episode_index" in table.column_names:
+        table = table.filter(pc.equal(table.column("episode_index"), ep))
+    if "frame_index" in table.column_names:
+        table = table.sort_by("frame_index")
+    expected = m.get("length")
+    if "dataset_from_index" in m and "dataset_to_index" in m:
+        expected = int(m["dataset_to_index"]) - int(m["dataset_from_index"])
+    if table.num_rows == 0 or (expected is not None and table.num_rows != int(expected)):
+        raise FileFormatError(f"{path}: episode {ep} has {table.num_rows} rows, its metadata says {expected}")
+    return table
+
+
+def _column(table, key: str, path: Path) -> np.ndarray:
+    import pyarrow as pa
+
+    if key not in table.column_names:
+        raise FileFormatError(f"{path} lacks the column {key!r}")
+    col = table.column(key).combine_chunks()
+    if (
+        pa.types.is_fixed_size_list(col.type)
+        or pa.types.is_list(col.type)
+        or pa.types.is_large_list(col.type)
+    ):
+        flat = col.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+        if len(flat) % len(col):
+            raise FileFormatError(f"{path}: column {key!r} has rows of different lengths")
+        return flat.reshape(len(col), -1)
+    return col.to_numpy(zero_copy_only=False).astype(np.float64)[:, None]
+
+
+def _image_column(table, key: str, path: Path) -> np.ndarray:
+    from PIL import Image
+
+    frames = []
+    for t, cell in enumerate(table.column(key).to_pylist()):
+        data = cell.get("bytes") if isinstance(cell, dict) else cell
+        if not data:
+            raise FileFormatError(f"{path}: {key} frame {t} holds no image bytes")
+        frames.append(np.asarray(Image.open(io.BytesIO(data)).convert("RGB")))
+    return np.stack(frames)
+
+
+def _video_frames(
+    root: Path, info: dict, version: str, key: str, ep: int, m: dict, fps: float, steps: int
+) -> np.ndarray:
+    if version.startswith("v3"):
+        try:
+            chunk, file = int(m[f"videos/{key}/chunk_index"]), int(m[f"videos/{key}/file_index"])
+            start, stop = float(m[f"videos/{key}/from_timestamp"]), float(m[f"videos/{key}/to_timestamp"])
+        except KeyError as err:
+            raise FileFormatError(f"{root}: episode {ep} lacks the video column {err.args[0]!r}") from err
+        path = root / info.get("video_path", V3_VIDEO).format(
+            video_key=key, chunk_index=chunk, file_index=file
+        )
+    else:
+        chunk = ep // int(info.get("chunks_size", 1000))
+        path = root / info["video_path"].format(episode_chunk=chunk, video_key=key, episode_index=ep)
+        start, stop = 0.0, None
+    frames = decode_video(path, start, stop)
+    if len(frames) < steps:
+        raise FileFormatError(
+            f"{path}: episode {ep} has {len(frames)} frames of {key}, its data {steps} rows"
+        )
+    return frames[:steps]
+
+
+def write_lerobot_v3(
+    episodes: list[RecordedEpisode],
+    root: str | Path,
+    task: str | None = None,
+    robot_type: str | None = None,
+    codec: str | None = None,
+) -> Path:
+    """Write `episodes` as one LeRobot v3.0 dataset: all rows in one data file, each camera in one
+    video file, episode metadata in one parquet file (the layout v3.0 uses until its file-size
+    limits). State and action are stored as float64, so reading them back is lossless. The
+    folder appears whole or not at all (written beside it, then renamed)."""
+    import pyarrow as pa
+
+    if not episodes:
+        raise InvalidInputError("no episodes to write")
+    root = Path(root)
+    if root.exists():
+        raise InvalidInputError(f"{root} exists; choose a new folder for the dataset")
+    first = episodes[0]
+    fps = first.fps
+    cams = sorted(first.images)
+    dims = {"qpos": first.qpos.shape[1], "action": first.action.shape[1]}
+    optional = {n: getattr(first, n) for n in OPTIONAL if getattr(first, n) is not None}
+    optional = {n: v for n, v in optional.items() if v.size or n != "object_state"}
+    for e in episodes:
+        if e.fps != fps or sorted(e.images) != cams or e.qpos.shape[1] != dims["qpos"]:
+            raise InvalidInputError(
+                f"{e.source}: episodes differ in rate, cameras or widths from {first.source}"
+            )
+    tasks = sorted({task or str(e.attrs.get("task", "")) for e in episodes})
+    task_of = {t: i for i, t in enumerate(tasks)}
+    root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", suffix=".tmp", dir=root.parent))
+    try:
+        columns: dict[str, list[np.ndarray]] = {}
+        meta_rows, offset, frame_offset = [], 0, 0
+        for ep, e in enumerate(episodes):
+            n = len(e)
+            values = {STATE: e.qpos, ACTION: e.action}
+            for name, key in OPTIONAL.items():
+                if name in optional:
+                    v = getattr(e, name)
+                    values[key] = v.reshape(n, -1)
+            values.update(
+                timestamp=np.arange(n, dtype=np.float32) / np.float32(fps),
+                frame_index=np.arange(n, dtype=np.int64),
+                episode_index=np.full(n, ep, dtype=np.int64),
+                index=np.arange(offset, offset + n, dtype=np.int64),
+                task_index=np.full(n, task_of[task or str(e.attrs.get("task", ""))], dtype=np.int64),
+            )
+            for k, v in values.items():
+                columns.setdefault(k, []).append(v)
+            row = {
+                "episode_index": ep,
+                "tasks": [task or str(e.attrs.get("task", ""))],
+                "length": n,
+                "data/chunk_index": 0,
+                "data/file_index": 0,
+                "dataset_from_index": offset,
+                "dataset_to_index": offset + n,
+                "meta/episodes/chunk_index": 0,
+                "meta/episodes/file_index": 0,
+            }
+            for cam in cams:
+                key = IMAGE_PREFIX + cam
+                row[f"videos/{key}/chunk_index"] = 0
+                row[f"videos/{key}/file_index"] = 0
+                row[f"videos/{key}/from_timestamp"] = frame_offset / fps
+                row[f"videos/{key}/to_timestamp"] = (frame_offset + n) / fps
+            meta_rows.append(row)
+            offset += n
+            frame_offset += n
+        arrays = {}
+        for k, parts in columns.items():
+            v = np.concatenate(parts)
+            if v.ndim == 2:
+                arrays[k] = pa.FixedSizeListArray.from_arrays(pa.array(v.reshape(-1)), v.shape[1])
+            else:
+                arrays[k] = pa.array(v)
+        _write_parquet(pa.table(arrays), tmp / V3_DATA.format(chunk_index=0, file_index=0))
+        _write_parquet(pa.Table.from_pylist(meta_rows), tmp / V3_EPISODES.format(chunk_index=0, file_index=0))
+        tasks_table = pa.table(
+            {"task_index": pa.array(range(len(tasks)), pa.int64()), "task": pa.array(tasks)}
+        )
+        pandas_meta = {
+            "index_columns": ["task"],
+            "column_indexes": [],
+            "columns": [
+                {
+                    "name": "task_index",
+                    "field_name": "task_index",
+                    "pandas_type": "int64",
+                    "numpy_type": "int64",
+                    "metadata": None,
+                },
+                {
+                    "name": "task",
+                    "field_name": "task",
+                    "pandas_type": "unicode",
+                    "numpy_type": "object",
+                    "metadata": None,
+                },
+            ],
+        }
+        tasks_table = tasks_table.replace_schema_metadata({b"pandas": json.dumps(pandas_meta).encode()})
+        _write_parquet(tasks_table, tmp / "meta" / "tasks.parquet")
+        features: dict[str, Any] = {}
+        for k, parts in columns.items():
+            v = parts[0]
+            dtype = "float64" if v.dtype == np.float64 else str(v.dtype)
+            features[k] = {"dtype": dtype, "shape": [v.shape[1]] if v.ndim == 2 else [1], "names": None}
+        for cam in cams:
+            frames = np.concatenate([e.images[cam] for e in episodes])
+            key = IMAGE_PREFIX + cam
+            path = encode_video(
+                tmp / V3_VIDEO.format(video_key=key, chunk_index=0, file_index=0), frames, fps, codec
+            )
+            h, w = frames.shape[1:3]
+            features[key] = {
+                "dtype": "video",
+                "shape": [h, w, 3],
+                "names": ["height", "width", "channels"],
+                "info": {
+                    "video.fps": fps,
+                    "video.height": h,
+                    "video.width": w,
+                    "video.channels": 3,
+                    "video.codec": _codec_of(path),
+                    "video.pix_fmt": "yuv420p",
+                    "video.is_depth_map": False,
+                    "has_audio": False,
+                },
+            }
+        info = {
+            "codebase_version": "v3.0",
+            "robot_type": robot_type,
+            "total_episodes": len(episodes),
+            "total_frames": offset,
+            "total_tasks": len(tasks),
+            "chunks_size": 1000,
+            "data_files_size_in_mb": 100,
+            "video_files_size_in_mb": 200,
+            "fps": int(fps) if float(fps).is_integer() else fps,
+            "splits": {"train": f"0:{len(episodes)}"},
+            "data_path": V3_DATA,
+            "video_path": V3_VIDEO if cams else None,
+            "features": features,
+        }
+        (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=2) + "\n")
+        stats = {}
+        for k, parts in columns.items():
+            if k in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
+                continue
+            v = np.concatenate(parts).reshape(offset, -1)
+            stats[k] = {
+                "min": v.min(0).tolist(),
+                "max": v.max(0).tolist(),
+                "mean": v.mean(0).tolist(),
+                "std": v.std(0).tolist(),
+                "count": [offset],
+            }
+        (tmp / "meta" / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+        os.replace(tmp, root)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return root
+
+
+def _write_parquet(table, path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(table, path)
+
+
+def _codec_of(path: Path) -> str:
+    import av
+
+    with av.open(str(path)) as c:
+        return c.streams.video[0].codec_context.name
