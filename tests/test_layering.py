@@ -22,6 +22,8 @@ ALLOWED = {
     "train": BASE | {"spd", "learning", "robot", "manipulability", "data", "policies"},
     "eval": BASE | {"spd", "learning", "robot", "manipulability", "data", "sim", "policies", "viz"},
     "viz": BASE,
+    "deploy": BASE | {"spd", "learning", "robot", "manipulability", "data", "policies"},
+    "client": BASE | {"deploy"},
 }
 
 
