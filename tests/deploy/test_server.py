@@ -37,6 +37,7 @@ def server(policy):
     srv = PolicyServer(
         policy, SafetyLimits.for_robot("aloha"), ServerConfig(port=0, robot="aloha", session_timeout_s=0.5)
     )
+    assert srv.warm_up(DualArm.aloha().home.numpy()) > 0
     thread = srv.start()
     yield srv
     srv.stop()

@@ -114,6 +114,28 @@ class PolicyServer:
     def stop(self) -> None:
         self._stop.set()
 
+    def warm_up(self, qpos: np.ndarray) -> float:
+        """Sample one chunk for a made-up observation at `qpos` (14,), so the first client's request
+        does not pay for lazy initialisation (e.g. compiling the guidance kernel); returns seconds."""
+        start = time.perf_counter()
+        obs = self.check_observation({"qpos": np.asarray(qpos, dtype=np.float64), **self._dummy_extras()})
+        self.policy.reset()
+        self.policy.select_action(obs)
+        self.policy.reset()
+        return time.perf_counter() - start
+
+    def _dummy_extras(self) -> dict[str, Any]:
+        cfg = getattr(self.policy, "config", None)
+        dims = dict(getattr(cfg, "obs_dims", {}) or {})
+        extras: dict[str, Any] = {"object_state": np.zeros(int(dims.get("object_state", 0)))}
+        if self.robot is None:
+            extras["bme"] = np.eye(3) * 0.01
+        cams = list(getattr(cfg, "cameras", ()))
+        if cams:
+            size = tuple(getattr(cfg, "image_size", (96, 96)))
+            extras["images"] = {c: np.zeros((*size, 3), np.uint8) for c in cams}
+        return extras
+
     # -------------------------------------------------------------- requests
     def handle(self, payload: bytes) -> dict[str, Any]:
         """One request -> its reply (never raises for a bad request)."""
