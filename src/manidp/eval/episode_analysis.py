@@ -42,13 +42,22 @@ class AnalysisConfig:
 def analyze_episode(
     episode: str | Path, out: str | Path, cfg: AnalysisConfig | None = None
 ) -> dict[str, Any]:
-    """Compute BAM or BRM per step of `episode` and write the files listed in the module docstring."""
+    """Compute BAM or BRM per step of a native / ALOHA HDF5 `episode` and write the files listed in
+    the module docstring."""
+    qpos, fps = read_qpos(episode)
+    return analyze_trajectory(qpos, fps, out, cfg, str(episode))
+
+
+def analyze_trajectory(
+    qpos: np.ndarray, fps: float, out: str | Path, cfg: AnalysisConfig | None = None, source: str = "episode"
+) -> dict[str, Any]:
+    """The same for a joint trajectory (T, 14) recorded at `fps` (from any reader of `manidp.data`)."""
     cfg = cfg or AnalysisConfig()
     if cfg.kind not in ("bam", "brm"):
         raise ValueError(f"kind must be 'bam' or 'brm', got {cfg.kind!r}")
     arm = load_robot(cfg.robot)
-    qpos, fps = read_qpos(episode)
-    q = torch.from_numpy(qpos)
+    episode = source
+    q = torch.from_numpy(np.asarray(qpos, dtype=np.float64))
     ell = arm.bam(q) if cfg.kind == "bam" else arm.brm(q)
     tl, tr = arm.fk(q)
     if cfg.kind == "bam":
