@@ -173,6 +173,7 @@ def _cmd_demos(args: argparse.Namespace) -> int:
     from manidp.sim.demos import DemoConfig, generate_demos
 
     cfg = DemoConfig(
+        posture=args.posture,
         task=args.task,
         n=args.n,
         out=args.out,
@@ -459,6 +460,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
     p.add_argument("--cameras", nargs="*", default=[], help="cameras to record (e.g. top angle)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
+    p.add_argument(
+        "--posture",
+        choices=["mixed", "compatible", "incompatible"],
+        default="mixed",
+        help="the expert's posture range: mixed [0, 1] as teleoperators vary (default), or only the "
+        "compatible [0, 0.25] / incompatible [0.75, 1] end",
+    )
     p.set_defaults(func=_cmd_demos)
 
     p = sub.add_parser(

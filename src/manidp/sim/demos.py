@@ -1,7 +1,8 @@
 """Recording scripted demonstrations: successful episodes only, posture drawn per episode.
 
 Episode k of a run tries seeds base_seed, base_seed + 1, ... in order; each seed draws the
-expert's posture uniformly in [0, 1] (as teleoperators vary), and only successful episodes are
+expert's posture uniformly in [0, 1] (as teleoperators vary; `posture="mixed"`, the default) or in
+the compatible / incompatible range of `manidp.sim.experts.POSTURE_RANGES`, and only successful episodes are
 written, as `episode_0000.hdf5`, ... (native HDF5, see `EpisodeRecord.save`). A run is resumable:
 existing episodes are kept and the search continues after the last seed they used.
 """
@@ -19,7 +20,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from manidp.sim.env import BimanualEnv
-from manidp.sim.experts import make_expert
+from manidp.sim.experts import POSTURE_RANGES, make_expert
 from manidp.sim.rollout import EpisodeRecord, run_episode
 
 
@@ -32,21 +33,33 @@ class DemoConfig:
     cameras: tuple[str, ...] = ()
     base_seed: int = 0
     max_tries_per_demo: int = 20
+    posture: str = "mixed"  # "mixed" ([0, 1]), "compatible" or "incompatible"
 
 
-def posture_for_seed(seed: int) -> float:
-    """The posture parameter drawn for an episode seed (uniform in [0, 1], reproducible)."""
-    return float(np.random.default_rng([seed, 7919]).uniform(0.0, 1.0))
+POSTURE_CHOICES = ("mixed", *POSTURE_RANGES)
+
+
+def posture_for_seed(seed: int, posture: str = "mixed") -> float:
+    """The posture parameter drawn for an episode seed: uniform in [0, 1] ("mixed") or in the
+    named range, reproducible (the same uniform draw, mapped onto the range)."""
+    if posture not in POSTURE_CHOICES:
+        raise ValueError(f"posture must be one of {list(POSTURE_CHOICES)}, got {posture!r}")
+    lo, hi = (0.0, 1.0) if posture == "mixed" else POSTURE_RANGES[posture]
+    return float(lo + (hi - lo) * np.random.default_rng([seed, 7919]).uniform(0.0, 1.0))
 
 
 def record_demo(
-    task: str, seed: int, cameras: tuple[str, ...] = (), env: BimanualEnv | None = None
+    task: str,
+    seed: int,
+    cameras: tuple[str, ...] = (),
+    env: BimanualEnv | None = None,
+    posture: str = "mixed",
 ) -> EpisodeRecord:
     """One scripted episode of `task` with the seed's posture (successful or not)."""
     own = env is None
     env = env or BimanualEnv(task, cameras=cameras)
     try:
-        posture = posture_for_seed(seed)
+        posture = posture_for_seed(seed, posture)
         record = run_episode(
             env, make_expert(task, posture=posture, seed=seed), seed, record_images=bool(cameras)
         )
@@ -57,11 +70,11 @@ def record_demo(
             env.close()
 
 
-def _worker(args: tuple[str, list[int], tuple[str, ...]]) -> list[EpisodeRecord]:
-    task, seeds, cameras = args
+def _worker(args: tuple[str, list[int], tuple[str, ...], str]) -> list[EpisodeRecord]:
+    task, seeds, cameras, posture = args
     env = BimanualEnv(task, cameras=cameras)
     try:
-        return [record_demo(task, s, cameras, env) for s in seeds]
+        return [record_demo(task, s, cameras, env, posture) for s in seeds]
     finally:
         env.close()
 
@@ -99,11 +112,11 @@ def generate_demos(cfg: DemoConfig) -> dict:
             if count >= cfg.n or tried >= budget:
                 break
             if pool is None:
-                records = _worker((cfg.task, seeds, cfg.cameras))
+                records = _worker((cfg.task, seeds, cfg.cameras, cfg.posture))
             else:
                 chunks = [seeds[i :: cfg.workers] for i in range(cfg.workers)]
                 records = sorted(
-                    (r for rs in pool.map(_worker, [(cfg.task, c, cfg.cameras) for c in chunks]) for r in rs),
+                    (r for rs in pool.map(_worker, [(cfg.task, c, cfg.cameras, cfg.posture) for c in chunks]) for r in rs),
                     key=lambda r: r.seed,
                 )
             for record in records:
@@ -127,6 +140,7 @@ def generate_demos(cfg: DemoConfig) -> dict:
         "tried_this_run": tried,
         "failed_this_run": failed,
         "cameras": list(cfg.cameras),
+        "posture": cfg.posture,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
