@@ -23,3 +23,11 @@ class NotFittedError(ManidpError, RuntimeError):
 
 class FileFormatError(ManidpError, ValueError):
     """A file does not hold what the reader expects (wrong format, missing keys)."""
+
+
+class FileAccessError(ManidpError, OSError):
+    """A path cannot be read or written (missing, a file where a folder is expected, no permission)."""
+
+
+class ResumeError(InvalidInputError):
+    """An output folder holds work that does not match this run (other settings, another task)."""

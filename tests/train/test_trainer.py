@@ -5,7 +5,7 @@ import torch
 from safetensors.torch import load_file
 
 from manidp.data import synthetic_joint_trajectory, write_episode
-from manidp.errors import FileFormatError
+from manidp.errors import FileFormatError, ResumeError
 from manidp.policies.diffusion import DiffusionPolicy
 from manidp.robot import DualArm
 from manidp.train import TrainConfig, train
@@ -78,7 +78,7 @@ def test_resume_refuses_other_runs(data, tmp_path):
     with pytest.raises(FileFormatError, match="nothing to resume"):
         train(_cfg(data, tmp_path / "none"), resume=True, progress=False)
     train(_cfg(data, tmp_path / "run"), progress=False)
-    with pytest.raises(FileFormatError, match="another policy config"):
+    with pytest.raises(ResumeError, match="other settings .*policy_overrides"):
         cfg = _cfg(data, tmp_path / "run")
         cfg.policy_overrides = {"down_dims": (16, 48), "step_embed_dim": 16}
         train(cfg, resume=True, progress=False)

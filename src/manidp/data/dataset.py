@@ -19,12 +19,15 @@ import h5py
 import numpy as np
 import torch
 
-from manidp.errors import FileFormatError, InvalidInputError
+from manidp.errors import FileFormatError, InvalidInputError, ShapeError
 from manidp.robot.dual_arm import DualArm
 from manidp.spd.functions import logm
 from manidp.spd.mandel import mandel
 
 OBS_KEYS = ("qpos", "bme_log", "object_state")
+MAX_ABS = 1e6
+"""Largest magnitude accepted in qpos / action / object_state / bme: larger values (corrupt or
+unit-less data) overflow the float32 network's losses into inf / NaN."""
 
 
 @dataclass
@@ -67,15 +70,76 @@ def load_episode(
             images = {c: _read_images(f, path, c, len(qpos)) for c in cameras}
     except OSError as err:
         raise FileFormatError(f"{path} is not a readable HDF5 file ({err})") from err
-    if len(qpos) != len(action) or len(obj) != len(qpos):
-        raise FileFormatError(f"{path}: qpos, action and object_state have different lengths")
+    for key, value in (
+        ("/observations/qpos", qpos),
+        ("/action", action),
+        ("/observations/object_state", obj),
+    ):
+        _check_array(path, key, value, 2)
+    if len(qpos) != len(action) or len(obj) != len(qpos) or len(qpos) == 0:
+        raise FileFormatError(
+            f"{path}: qpos, action and object_state must have the same number of steps (> 0), got "
+            f"{len(qpos)}, {len(action)} and {len(obj)}"
+        )
     if bme is None:
         if robot is None:
             raise FileFormatError(f"{path} has no /observations/bme; pass robot= to compute it from qpos")
         arm = DualArm.named(robot)
         q = torch.from_numpy(qpos)
-        bme = (arm.bam(q) if kind == "bam" else arm.brm(q)).numpy()
+        try:
+            bme = (arm.bam(q) if kind == "bam" else arm.brm(q)).numpy()
+        except ShapeError as err:
+            raise FileFormatError(f"{path}: /observations/qpos does not fit robot {robot!r} ({err})") from err
+        key = f"the {kind.upper()} computed from /observations/qpos"
+    else:
+        key = "/observations/bme"
+    _check_array(path, key, bme, 3)
+    if bme.shape != (len(qpos), 3, 3):
+        raise FileFormatError(f"{path}: {key} must be ({len(qpos)}, 3, 3), got {bme.shape}")
+    sym = 0.5 * (bme + np.swapaxes(bme, -1, -2))
+    eig_min = np.linalg.eigvalsh(sym).min(axis=-1)
+    if not (eig_min > 0).all():
+        step = int(np.flatnonzero(~(eig_min > 0))[0])
+        raise FileFormatError(f"{path}: {key} at step {step} is not positive-definite")
     return Episode(path, qpos, action, obj, bme, images)
+
+
+def _check_array(path: Path, key: str, value: np.ndarray, ndim: int) -> None:
+    """A finite array of `ndim` dimensions with magnitudes up to MAX_ABS, or FileFormatError."""
+    if value.ndim != ndim:
+        raise FileFormatError(f"{path}: {key} must have {ndim} dimensions, got shape {value.shape}")
+    finite = np.isfinite(value)
+    if not finite.all():
+        step = int(np.argwhere(~finite)[0][0])
+        raise FileFormatError(f"{path}: {key} holds NaN or inf (first at step {step})")
+    if value.size and np.abs(value).max() > MAX_ABS:
+        step = int(np.argwhere(np.abs(value) > MAX_ABS)[0][0])
+        raise FileFormatError(f"{path}: {key} holds values beyond +-{MAX_ABS:g} (first at step {step})")
+
+
+def check_widths(episodes: list[Episode], action_dim: int | None = None) -> None:
+    """All episodes have the same qpos / object_state widths and `action_dim` actions (when given,
+    else the first episode's); FileFormatError names the first file that differs."""
+    if not episodes:
+        return
+    first = episodes[0]
+    want = {
+        "/observations/qpos": first.qpos.shape[1],
+        "/action": action_dim if action_dim is not None else first.action.shape[1],
+        "/observations/object_state": first.object_state.shape[1],
+    }
+    for ep in episodes:
+        have = {
+            "/observations/qpos": ep.qpos,
+            "/action": ep.action,
+            "/observations/object_state": ep.object_state,
+        }
+        for key, width in want.items():
+            if have[key].shape[1] != width:
+                raise FileFormatError(
+                    f"{ep.path}: {key} has {have[key].shape[1]} values per step, expected {width} "
+                    f"(as in {first.path.name if key != '/action' or action_dim is None else 'the policy'})"
+                )
 
 
 def _read_images(f: h5py.File, path: Path, camera: str, steps: int) -> np.ndarray:
@@ -144,7 +208,12 @@ class EpisodeWindows(torch.utils.data.Dataset):
 
 
 def episode_files(folder: str | Path) -> list[Path]:
-    files = sorted(Path(folder).glob("*.hdf5"))
+    """The episode files of a folder: its non-hidden `*.hdf5` files, sorted. Hidden files (the
+    `.episode_*.tmp.hdf5` a killed writer leaves behind) are never episodes."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileFormatError(f"{folder} is not a folder of .hdf5 episodes")
+    files = sorted(p for p in folder.glob("*.hdf5") if not p.name.startswith(".") and p.is_file())
     if not files:
         raise FileFormatError(f"no .hdf5 episodes in {folder}")
     return files

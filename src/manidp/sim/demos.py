@@ -4,12 +4,16 @@ Episode k of a run tries seeds base_seed, base_seed + 1, ... in order; each seed
 expert's posture uniformly in [0, 1] (as teleoperators vary; `posture="mixed"`, the default) or in
 the compatible / incompatible range of `manidp.sim.experts.POSTURE_RANGES`, and only successful episodes are
 written, as `episode_0000.hdf5`, ... (native HDF5, see `EpisodeRecord.save`). A run is resumable:
-existing episodes are kept and the search continues after the last seed they used.
+existing episodes are kept, the next file is numbered after the highest existing index (never the
+count, so a gap left by a deleted episode is never refilled over a real one) and the search
+continues after the highest seed they used. `summary.json` records the task, posture and cameras
+(a folder recorded with others is refused) and counts the episode files on disk. Hidden
+`.episode_*.tmp.hdf5` files left by a killed writer are removed on start.
 """
 
 from __future__ import annotations
 
-import json
+import re
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -19,9 +23,15 @@ import h5py
 import numpy as np
 from tqdm.auto import tqdm
 
+from manidp.errors import FileFormatError, InvalidInputError, ResumeError
 from manidp.sim.env import BimanualEnv
 from manidp.sim.experts import POSTURE_RANGES, make_expert
 from manidp.sim.rollout import EpisodeRecord, run_episode
+from manidp.utils.io import prepare_output_dir, read_json, write_json_atomic
+from manidp.utils.process import die_with_parent
+
+EPISODE_NAME = re.compile(r"^episode_(\d+)\.hdf5$")
+SUMMARY_FILE = "summary.json"
 
 
 @dataclass
@@ -80,22 +90,97 @@ def _worker(args: tuple[str, list[int], tuple[str, ...], str]) -> list[EpisodeRe
 
 
 def existing_episodes(out: Path) -> list[tuple[Path, int]]:
-    """(path, seed) of the episodes already in `out`, in file order."""
+    """(path, seed) of the episodes already in `out` (files `episode_<index>.hdf5`), by index.
+    Hidden temporaries are not episodes; an unreadable episode raises FileFormatError naming it."""
     found = []
-    for path in sorted(out.glob("episode_*.hdf5")):
-        with h5py.File(path, "r") as f:
-            found.append((path, int(f.attrs["seed"])))
+    for _, path in _episode_paths(Path(out)):
+        try:
+            with h5py.File(path, "r") as f:
+                seed = int(f.attrs["seed"])
+        except KeyError as err:
+            raise FileFormatError(
+                f"{path} has no 'seed' attribute: it was not recorded by manidp demos"
+            ) from err
+        except OSError as err:
+            raise FileFormatError(
+                f"{path} is not a readable HDF5 episode ({err}); delete it to record it again"
+            ) from err
+        found.append((path, seed))
     return found
+
+
+def _episode_paths(out: Path) -> list[tuple[int, Path]]:
+    return sorted(
+        (int(m.group(1)), p) for p in out.glob("episode_*.hdf5") if (m := EPISODE_NAME.match(p.name))
+    )
+
+
+def _check_folder(out: Path, cfg: DemoConfig) -> None:
+    """Refuse a folder recorded for another task, posture or cameras (by its summary.json and the
+    episodes' own task attribute)."""
+    want = {"task": cfg.task, "posture": cfg.posture, "cameras": list(cfg.cameras)}
+    path = out / SUMMARY_FILE
+    if path.exists():
+        stored = read_json(path, "demos summary")
+        if not isinstance(stored, dict):
+            raise FileFormatError(f"{path} is not a demos summary (a JSON object expected)")
+        diff = [k for k in want if k in stored and stored[k] != want[k]]
+        if diff:
+            detail = "; ".join(f"{k} {stored[k]!r} there, {want[k]!r} now" for k in diff)
+            raise ResumeError(
+                f"{out} holds demonstrations recorded with other settings ({detail}); use another --out"
+            )
+    for _, episode in _episode_paths(out)[:1]:
+        try:
+            with h5py.File(episode, "r") as f:
+                task = f.attrs.get("task")
+        except OSError as err:
+            raise FileFormatError(
+                f"{episode} is not a readable HDF5 episode ({err}); delete it to record it again"
+            ) from err
+        task = task.decode() if isinstance(task, bytes) else task
+        if task is not None and task != cfg.task:
+            raise ResumeError(
+                f"{out} holds episodes of task {task!r} ({episode.name}), not {cfg.task!r}; use another --out"
+            )
+
+
+def _remove_temporaries(out: Path) -> list[Path]:
+    """Delete the hidden `.episode_*.tmp.hdf5` files a killed writer left."""
+    stale = sorted(out.glob(".episode_*.tmp.hdf5"))
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
 
 
 def generate_demos(cfg: DemoConfig) -> dict:
     """Record until `cfg.n` successful episodes exist in `cfg.out`; returns a summary (also saved
     as `summary.json`)."""
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
+    for name in ("n", "workers", "max_tries_per_demo"):
+        if int(getattr(cfg, name)) < 1:
+            raise InvalidInputError(f"{name} must be at least 1, got {getattr(cfg, name)}")
+    if cfg.posture not in POSTURE_CHOICES:
+        raise InvalidInputError(f"posture must be one of {list(POSTURE_CHOICES)}, got {cfg.posture!r}")
+    out = prepare_output_dir(cfg.out)
+    _check_folder(out, cfg)
+    _remove_temporaries(out)
     have = existing_episodes(out)
     next_seed = max((s for _, s in have), default=cfg.base_seed - 1) + 1
+    next_index = max((i for i, _ in _episode_paths(out)), default=-1) + 1
     count, tried, failed = len(have), 0, 0
+
+    def summary() -> dict:
+        return {
+            "task": cfg.task,
+            "episodes": len(_episode_paths(out)),  # counted on disk
+            "requested": cfg.n,
+            "tried_this_run": tried,
+            "failed_this_run": failed,
+            "cameras": list(cfg.cameras),
+            "posture": cfg.posture,
+        }
+
+    write_json_atomic(out / SUMMARY_FILE, summary())  # records the folder's settings from the start
     budget = cfg.n * cfg.max_tries_per_demo
     bar = tqdm(total=cfg.n, initial=min(count, cfg.n), desc=f"demos {cfg.task}", unit="demo")
     batch = max(1, cfg.workers) * 2
@@ -106,7 +191,7 @@ def generate_demos(cfg: DemoConfig) -> dict:
             yield list(range(seed, seed + batch))
             seed += batch
 
-    pool = ProcessPoolExecutor(cfg.workers) if cfg.workers > 1 else None
+    pool = ProcessPoolExecutor(cfg.workers, initializer=die_with_parent) if cfg.workers > 1 else None
     try:
         for seeds in batches():
             if count >= cfg.n or tried >= budget:
@@ -115,10 +200,8 @@ def generate_demos(cfg: DemoConfig) -> dict:
                 records = _worker((cfg.task, seeds, cfg.cameras, cfg.posture))
             else:
                 chunks = [seeds[i :: cfg.workers] for i in range(cfg.workers)]
-                records = sorted(
-                    (r for rs in pool.map(_worker, [(cfg.task, c, cfg.cameras, cfg.posture) for c in chunks]) for r in rs),
-                    key=lambda r: r.seed,
-                )
+                args = [(cfg.task, c, cfg.cameras, cfg.posture) for c in chunks]
+                records = sorted((r for rs in pool.map(_worker, args) for r in rs), key=lambda r: r.seed)
             for record in records:
                 if count >= cfg.n:
                     break
@@ -126,21 +209,14 @@ def generate_demos(cfg: DemoConfig) -> dict:
                 if not record.success:
                     failed += 1
                     continue
-                record.save(out / f"episode_{count:04d}.hdf5")
+                record.save(out / f"episode_{next_index:04d}.hdf5")
+                next_index += 1
                 count += 1
                 bar.update(1)
     finally:
         bar.close()
         if pool is not None:
-            pool.shutdown()
-    summary = {
-        "task": cfg.task,
-        "episodes": count,
-        "requested": cfg.n,
-        "tried_this_run": tried,
-        "failed_this_run": failed,
-        "cameras": list(cfg.cameras),
-        "posture": cfg.posture,
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
+            pool.shutdown(cancel_futures=True)
+    result = summary()
+    write_json_atomic(out / SUMMARY_FILE, result)
+    return result

@@ -10,16 +10,20 @@ each of the P processes draws batch_size / P windows and the gradients are avera
 holds the same weights; OUT/ddp.json records a checksum of each rank's weights at the end.
 
     OUT/checkpoint/   model.safetensors, ema.safetensors, optimizer.pt (tensors only, loaded with
-                      weights_only=True), state.json (step, LR schedule, config)
+                      weights_only=True), state.json (step, LR schedule, config); saving and crash
+                      recovery in `manidp.train.checkpoint`
     OUT/policy/       the EMA policy (DiffusionPolicy.save_pretrained), written at the end
-    OUT/metrics.jsonl one JSON object per logged step
+    OUT/metrics.jsonl one JSON object per logged step (a non-finite validation loss is null)
+
+A resume continues from the checkpoint with the same settings (others are refused) and cuts
+metrics.jsonl back to the rows of the checkpoint's step and before, so no row is duplicated. A
+new run into a folder that holds a checkpoint is refused unless `overwrite` is set.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,13 +33,13 @@ import torch
 from accelerate import Accelerator
 from diffusers.optimization import get_cosine_schedule_with_warmup
 from diffusers.training_utils import EMAModel
-from safetensors.torch import load_file, save_file
 from tqdm.auto import tqdm
 
-from manidp.data.dataset import EpisodeWindows, episode_files, load_episode, split_episodes
-from manidp.errors import FileFormatError
+from manidp.data.dataset import EpisodeWindows, check_widths, episode_files, load_episode, split_episodes
+from manidp.errors import FileFormatError, InvalidInputError, ResumeError
 from manidp.policies.diffusion import DiffusionConfig, DiffusionPolicy
-from manidp.utils.io import write_json_atomic
+from manidp.train import checkpoint as ckpt_io
+from manidp.utils.io import prepare_output_dir, write_json_atomic
 
 
 @dataclass
@@ -62,6 +66,24 @@ class TrainConfig:
         d = asdict(self)
         d["data"], d["out"] = str(self.data), str(self.out)
         return d
+
+    def check(self) -> None:
+        """InvalidInputError for a setting no run can use."""
+        for name in ("steps", "batch_size", "checkpoint_every", "log_every"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise InvalidInputError(f"{name} must be a positive integer, got {value!r}")
+        if not isinstance(self.warmup_steps, int) or self.warmup_steps < 0:
+            raise InvalidInputError(f"warmup_steps must be an integer >= 0, got {self.warmup_steps!r}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise InvalidInputError(f"lr must be a finite number > 0, got {self.lr!r}")
+        for name in ("weight_decay", "ema_power"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise InvalidInputError(f"{name} must be a finite number >= 0, got {getattr(self, name)!r}")
+        if not 0.0 <= self.ema_max_decay <= 1.0:
+            raise InvalidInputError(f"ema_max_decay must lie in [0, 1], got {self.ema_max_decay!r}")
+        if self.kind not in ("bam", "brm"):
+            raise InvalidInputError(f"kind must be 'bam' or 'brm', got {self.kind!r}")
 
 
 def _batch(dataset: EpisodeWindows, size: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
@@ -94,20 +116,8 @@ def _save_checkpoint(
     step: int,
     cfg: TrainConfig,
 ) -> None:
-    """Write into a temporary folder, then swap it in: a crash never leaves a half checkpoint.
-    `net` is the plain (not DDP-wrapped) UNet."""
-    tmp = folder.with_name(folder.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    save_file(
-        {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()},
-        str(tmp / "model.safetensors"),
-    )
-    save_file(
-        {f"p{i}": p.detach().cpu().contiguous() for i, p in enumerate(ema.shadow_params)},
-        str(tmp / "ema.safetensors"),
-    )
-    torch.save(optimizer.state_dict(), tmp / "optimizer.pt")
+    """Atomic checkpoint of the run (see `manidp.train.checkpoint`); `net` is the plain (not
+    DDP-wrapped) UNet."""
     state = {
         "step": step,
         "scheduler": scheduler.state_dict(),
@@ -116,27 +126,119 @@ def _save_checkpoint(
         "policy_config": policy.config.to_dict(),
         "normalizers": {k: n.to_dict() for k, n in policy.normalizers.items()},
     }
-    (tmp / "state.json").write_text(json.dumps(state))
-    old = folder.with_name(folder.name + ".old")
-    if folder.exists():
-        os.replace(folder, old)
-    os.replace(tmp, folder)
-    shutil.rmtree(old, ignore_errors=True)
+    ckpt_io.save_checkpoint(
+        folder,
+        net.state_dict(),
+        {f"p{i}": p for i, p in enumerate(ema.shadow_params)},
+        optimizer.state_dict(),
+        state,
+    )
+
+
+def _load_checkpoint(
+    folder: Path, state: dict[str, Any], policy: DiffusionPolicy, ema: EMAModel, optimizer, scheduler
+) -> int:
+    """Restore the run's weights, EMA, optimizer and schedule from a checkpoint; its step.
+    Unreadable or mismatched files raise FileFormatError naming them."""
+    weights = ckpt_io.load_tensors(folder / "model.safetensors")
+    try:
+        policy.model.load_state_dict(weights)
+    except RuntimeError as err:
+        raise FileFormatError(f"{folder / 'model.safetensors'} does not fit the policy ({err})") from err
+    shadow = ckpt_io.load_tensors(folder / "ema.safetensors")
+    params = list(policy.model.parameters())
+    keys = [f"p{i}" for i in range(len(params))]
+    if sorted(shadow) != sorted(keys) or any(
+        shadow[k].shape != p.shape for k, p in zip(keys, params, strict=True)
+    ):
+        raise FileFormatError(
+            f"{folder / 'ema.safetensors'} does not hold the policy's {len(params)} EMA tensors"
+        )
+    ema.shadow_params = [shadow[k].clone() for k in keys]
+    ema.optimization_step = int(state["ema_optimization_step"])
+    try:
+        optimizer.load_state_dict(ckpt_io.load_optimizer_state(folder / "optimizer.pt"))
+        scheduler.load_state_dict(state["scheduler"])
+    except (ValueError, KeyError, TypeError) as err:
+        raise FileFormatError(
+            f"{folder}: the optimizer or LR-schedule state does not fit this run ({err})"
+        ) from err
+    return int(state["step"])
+
+
+def _prepare_out(cfg: TrainConfig, resume: bool, overwrite: bool, main: bool) -> dict[str, Any] | None:
+    """Check OUT for this run and bring it into shape; the checkpoint state to resume from, or None.
+
+    resume: recover OUT/checkpoint (from .tmp / .old after a crash), refuse other settings, cut
+    metrics.jsonl back to its step. Otherwise: refuse a folder with a checkpoint unless
+    `overwrite` (which removes it and the metrics)."""
+    out = Path(cfg.out)
+    ckpt = out / "checkpoint"
+    if main:
+        prepare_output_dir(out)
+    found = ckpt_io.find_checkpoint(ckpt)
+    metrics = out / ckpt_io.METRICS_FILE
+    if resume:
+        if found is None:
+            what = "only incomplete checkpoint folders" if ckpt_io.leftovers(ckpt) else "no checkpoint"
+            raise FileFormatError(f"nothing to resume: {what} in {ckpt} (start without --resume)")
+        state = ckpt_io.read_state(found[0])
+        stored = state["config"]
+        if stored.get("data") != str(cfg.data) or stored.get("seed") != cfg.seed:
+            raise ResumeError(
+                f"{ckpt} was written for data {stored.get('data')!r} / seed "
+                f"{stored.get('seed')}, not {str(cfg.data)!r} / {cfg.seed}"
+            )
+        ckpt_io.check_resume_settings(ckpt, stored, cfg.to_dict())
+        if main:
+            ckpt_io.recover_checkpoint(ckpt)
+            ckpt_io.truncate_metrics(metrics, int(state["step"]))
+        return state
+    if found is not None or ckpt_io.leftovers(ckpt):
+        if not overwrite:
+            at = f" (step {found[1]})" if found is not None else ""
+            raise ResumeError(
+                f"{out} already holds a checkpoint{at}; pass --resume to continue it, --overwrite to "
+                "start again there, or use another --out"
+            )
+        if main:
+            ckpt_io.remove_checkpoints(ckpt)
+    if main and metrics.exists():
+        metrics.unlink()  # the rows of an earlier run (or one killed before its first checkpoint)
+    return None
 
 
 def _datasets(cfg: TrainConfig, policy_cfg: DiffusionConfig) -> tuple[EpisodeWindows, EpisodeWindows | None]:
+    """Training and validation windows; every episode (validation ones too) is checked when read
+    (finite, bounded, SPD BMEs) and for the widths of the first one and the policy's actions."""
     train_files, val_files = split_episodes(episode_files(cfg.data), cfg.val_fraction, cfg.seed)
     load = lambda files: [  # noqa: E731
         load_episode(f, robot=cfg.robot, kind=cfg.kind, cameras=policy_cfg.cameras) for f in files
     ]
+    train_eps, val_eps = load(train_files), load(val_files)
+    check_widths(train_eps + val_eps, policy_cfg.action_dim)
     kw = dict(
         horizon=policy_cfg.horizon,
         n_obs_steps=policy_cfg.n_obs_steps,
         n_action_steps=policy_cfg.n_action_steps,
     )
-    return EpisodeWindows(load(train_files), **kw), (
-        EpisodeWindows(load(val_files), **kw) if val_files else None
-    )
+    return EpisodeWindows(train_eps, **kw), (EpisodeWindows(val_eps, **kw) if val_eps else None)
+
+
+def _policy_config(cfg: TrainConfig, **fields: Any) -> DiffusionConfig:
+    try:
+        return DiffusionConfig.preset(cfg.preset, **{**fields, **cfg.policy_overrides})
+    except (TypeError, ValueError) as err:
+        raise InvalidInputError(
+            f"policy settings {cfg.policy_overrides} / preset {cfg.preset!r}: {err}"
+        ) from err
+
+
+def _stored_policy_config(ckpt: Path, state: dict[str, Any]) -> DiffusionConfig:
+    try:
+        return DiffusionConfig.from_dict(state["policy_config"])
+    except (TypeError, ValueError) as err:
+        raise FileFormatError(f"{ckpt / 'state.json'}: bad policy_config ({err})") from err
 
 
 def make_accelerator() -> Accelerator:
@@ -146,31 +248,32 @@ def make_accelerator() -> Accelerator:
 
 
 def train(
-    cfg: TrainConfig, resume: bool = False, progress: bool = True, accelerator: Accelerator | None = None
+    cfg: TrainConfig,
+    resume: bool = False,
+    progress: bool = True,
+    accelerator: Accelerator | None = None,
+    overwrite: bool = False,
 ) -> DiffusionPolicy:
-    """Train (or resume) and return the EMA policy, also saved in OUT/policy (by the main process)."""
+    """Train (or resume) and return the EMA policy, also saved in OUT/policy (by the main process).
+    `overwrite` lets a new run replace the checkpoint and metrics an earlier run left in OUT."""
+    cfg.check()
     accelerator = accelerator or make_accelerator()
     rank, world, main = accelerator.process_index, accelerator.num_processes, accelerator.is_main_process
     if cfg.batch_size % world:
-        raise ValueError(f"batch_size {cfg.batch_size} must be divisible by the {world} processes")
+        raise InvalidInputError(f"batch_size {cfg.batch_size} must be divisible by the {world} processes")
     out = Path(cfg.out)
     ckpt = out / "checkpoint"
-    state = None
-    if resume:
-        if not (ckpt / "state.json").exists():
-            raise FileFormatError(f"nothing to resume: no checkpoint in {ckpt}")
-        state = json.loads((ckpt / "state.json").read_text())
-        if state["config"]["data"] != str(cfg.data) or state["config"]["seed"] != cfg.seed:
-            raise FileFormatError(
-                f"{ckpt} was written for data {state['config']['data']!r} / seed "
-                f"{state['config']['seed']}, not {str(cfg.data)!r} / {cfg.seed}"
-            )
+    # the main process checks and repairs OUT first; the others then read the repaired folder
+    state = _prepare_out(cfg, resume, overwrite, main=True) if main else None
+    accelerator.wait_for_everyone()
+    if not main:
+        state = _prepare_out(cfg, resume, overwrite, main=False)
     torch.manual_seed(cfg.seed)
-    probe = DiffusionConfig.preset(cfg.preset, **cfg.policy_overrides)
+    probe = _policy_config(cfg)
     train_set, val_set = _datasets(cfg, probe)
     obs_dims = {k: int(train_set.features[0][k].shape[-1]) for k in ("qpos", "bme_log", "object_state")}
-    policy_cfg = DiffusionConfig.preset(cfg.preset, **{"obs_dims": obs_dims, **cfg.policy_overrides})
-    if state is not None and DiffusionConfig.from_dict(state["policy_config"]) != policy_cfg:
+    policy_cfg = _policy_config(cfg, obs_dims=obs_dims)
+    if state is not None and _stored_policy_config(ckpt, state) != policy_cfg:
         raise FileFormatError(
             f"{ckpt} was written with another policy config; start a new run or pass the same one"
         )
@@ -182,21 +285,13 @@ def train(
     )
     start = 0
     if state is not None:
-        policy.model.load_state_dict(load_file(str(ckpt / "model.safetensors")))
-        shadow = load_file(str(ckpt / "ema.safetensors"))
-        ema.shadow_params = [shadow[f"p{i}"].clone() for i in range(len(shadow))]
-        ema.optimization_step = state["ema_optimization_step"]
-        optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
-        scheduler.load_state_dict(state["scheduler"])
-        start = int(state["step"])
+        start = _load_checkpoint(ckpt, state, policy, ema, optimizer, scheduler)
     net = policy.model.to(accelerator.device)
     ema.to(accelerator.device)
     # the LR scheduler stays unwrapped: one step per optimisation step whatever the process count
     policy.model, optimizer = accelerator.prepare(net, optimizer)
     device = accelerator.device
-    if main:
-        out.mkdir(parents=True, exist_ok=True)
-    metrics = (out / "metrics.jsonl").open("a") if main else None
+    metrics = (out / ckpt_io.METRICS_FILE).open("a", encoding="utf-8") if main else None
     bar = tqdm(
         range(start, cfg.steps), initial=start, total=cfg.steps, desc="train", disable=not (progress and main)
     )
@@ -206,6 +301,11 @@ def train(
             gen = _step_generator(cfg.seed, step, rank)
             batch = to_device(_batch(train_set, cfg.batch_size // world, gen))
             loss = policy.compute_loss(batch, gen)
+            if not torch.isfinite(loss):
+                raise InvalidInputError(
+                    f"training diverged: the loss is {loss.item()} at step {step + 1} (lr {cfg.lr}); "
+                    f"{ckpt} holds the last checkpoint"
+                )
             optimizer.zero_grad()
             accelerator.backward(loss)
             optimizer.step()
@@ -218,11 +318,11 @@ def train(
                 if val_set is not None:
                     with torch.no_grad():
                         vgen = _step_generator(cfg.seed + 1, 0)
-                        row["val_loss"] = policy.compute_loss(
-                            to_device(_batch(val_set, cfg.batch_size, vgen)), vgen
-                        ).item()
+                        row["val_loss"] = ckpt_io.json_number(
+                            policy.compute_loss(to_device(_batch(val_set, cfg.batch_size, vgen)), vgen).item()
+                        )
                 if metrics is not None:
-                    metrics.write(json.dumps(row) + "\n")
+                    metrics.write(json.dumps(row, allow_nan=False) + "\n")
                     metrics.flush()
             if done % cfg.checkpoint_every == 0 or done == cfg.steps:
                 if main:
