@@ -4,15 +4,84 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from manidp import __version__
-from manidp.errors import FileFormatError, ManidpError
+from manidp.errors import FileFormatError, InvalidInputError, ManidpError
+
+ROBOTS = ("aloha", "nova2_xtrainer")
+
+
+# ------------------------------------------------------------------ argument types (checked at parse time)
+def _int(text: str, low: int, what: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    return _int(text, 1, "a positive integer")
+
+
+def nonnegative_int(text: str) -> int:
+    """An integer >= 0."""
+    return _int(text, 0, "an integer >= 0")
+
+
+def _float(text: str, ok: Callable[[float], bool], what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if not math.isfinite(value) or not ok(value):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    return _float(text, lambda v: v > 0, "a finite number > 0")
+
+
+def nonnegative_float(text: str) -> float:
+    """A finite number >= 0."""
+    return _float(text, lambda v: v >= 0, "a finite number >= 0")
+
+
+def positive_int_list(text: str) -> tuple[int, ...]:
+    """'32,64' -> (32, 64): comma-separated positive integers."""
+    parts = text.split(",")
+    try:
+        values = tuple(int(v) for v in parts)
+    except ValueError:
+        values = ()
+    if not values or any(v < 1 for v in values):
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated positive integers (e.g. 32,64), got {text!r}"
+        )
+    return values
+
+
+def _at_least_two(text: str) -> int:
+    return _int(text, 2, "an integer >= 2")
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line (the command, the problem, where to read more), exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _cmd_synth_bme(args: argparse.Namespace) -> int:
@@ -131,15 +200,18 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _parse_direction(text: str) -> tuple[list[float], str]:
-    """'1,0,0:force' -> ([1, 0, 0], 'force')."""
+    """'1,0,0:force' -> ([1, 0, 0], 'force'): three finite numbers, not all zero."""
     vec, _, kind = text.partition(":")
     kind = kind or "velocity"
+    expected = f"expected X,Y,Z[:velocity|force] (finite, not all zero), got {text!r}"
     try:
         values = [float(v) for v in vec.split(",")]
     except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected X,Y,Z[:velocity|force], got {text!r}") from err
+        raise argparse.ArgumentTypeError(expected) from err
     if len(values) != 3 or kind not in ("velocity", "force"):
-        raise argparse.ArgumentTypeError(f"expected X,Y,Z[:velocity|force], got {text!r}")
+        raise argparse.ArgumentTypeError(expected)
+    if not all(math.isfinite(v) for v in values) or not any(values):
+        raise argparse.ArgumentTypeError(expected)
     return values, kind
 
 
@@ -262,13 +334,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from manidp.train import TrainConfig, train
     from manidp.train.trainer import make_accelerator
 
-    if args.policy not in ("dp", "manidp"):
-        raise ManidpError(f"--policy must be 'dp' or 'manidp', got {args.policy!r}")
-    if args.policy == "manidp" and args.profile is None:
-        raise ManidpError("--policy manidp needs --profile FILE (the SPD-GMR profile from `manidp fit-bme`)")
+    manidp = _manidp_parts(args) if args.policy == "manidp" else None  # checked before any step
     overrides = {}
     if args.down_dims:
-        overrides["down_dims"] = tuple(int(v) for v in args.down_dims.split(","))
+        overrides["down_dims"] = tuple(args.down_dims)
     if args.cameras:
         overrides["cameras"] = tuple(args.cameras)
     cfg = TrainConfig(
@@ -288,17 +357,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
     )
     accelerator = make_accelerator()
     start = time.perf_counter()
-    policy = train(cfg, resume=args.resume, accelerator=accelerator)
+    policy = train(cfg, resume=args.resume, accelerator=accelerator, overwrite=args.overwrite)
     if not accelerator.is_main_process:
         return 0
-    if args.policy == "manidp":
-        from manidp.learning import SPDGMM
-        from manidp.policies.guidance import GuidanceConfig
+    if manidp is not None:
         from manidp.policies.manidp import ManiDPPolicy
 
-        profile = SPDGMM.load(args.profile)
-        robot = args.robot or profile.metadata.get("robot") or "aloha"
-        guidance = GuidanceConfig(scale=args.scale, kind=profile.metadata.get("kind", args.kind))
+        profile, robot, guidance = manidp
         ManiDPPolicy.from_diffusion(policy, profile, robot, guidance).save_pretrained(args.out / "policy")
     print(
         f"trained {cfg.steps} steps in {time.perf_counter() - start:.0f} s on {accelerator.num_processes} "
@@ -306,6 +371,35 @@ def _cmd_train(args: argparse.Namespace) -> int:
         f"{args.out}/policy, metrics in {args.out}/metrics.jsonl"
     )
     return 0
+
+
+def _manidp_parts(args: argparse.Namespace):
+    """(profile, robot, GuidanceConfig) of `train --policy manidp`, loaded and checked up front."""
+    from manidp.learning import SPDGMM
+    from manidp.policies.guidance import GuidanceConfig
+    from manidp.robot.dual_arm import DualArm
+
+    if args.profile is None:
+        raise InvalidInputError(
+            "--policy manidp needs --profile FILE (the SPD-GMR profile from `manidp fit-bme`)"
+        )
+    profile = SPDGMM.load(args.profile)
+    if profile.dim != 3:
+        raise InvalidInputError(f"--profile {args.profile} models {profile.dim}x{profile.dim} BMEs, not 3x3")
+    fitted_for = profile.metadata.get("robot")
+    if args.robot is not None and fitted_for is not None and fitted_for != args.robot:
+        raise InvalidInputError(
+            f"--profile {args.profile} was fitted for robot {fitted_for!r}, not --robot {args.robot!r}"
+        )
+    robot = args.robot or fitted_for or "aloha"
+    kind = profile.metadata.get("kind", args.kind)
+    if robot not in ROBOTS or kind not in ("bam", "brm"):
+        raise InvalidInputError(
+            f"--profile {args.profile} names robot {robot!r} / kind {kind!r}; expected a robot of "
+            f"{list(ROBOTS)} and kind bam or brm"
+        )
+    DualArm.named(robot)
+    return profile, robot, GuidanceConfig(scale=args.scale, kind=kind)
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -319,6 +413,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     probe = factory()  # fail here, with the folder's own error, before any episode runs
     label = probe.name if not changes else f"{probe.name}-" + "-".join(f"{k}{v}" for k, v in changes.items())
     cfg = EvalConfig(
+        policy_source=_policy_source(args),
         task=args.task,
         episodes=args.episodes,
         out=args.out,
@@ -347,12 +442,23 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _policy_source(args: argparse.Namespace) -> dict[str, str | None]:
+    """What an evaluation's records depend on beyond the policy's name: fingerprints of the policy
+    folder's files and of the --profile file, and the guidance switch."""
+    from manidp.utils.io import files_fingerprint
+
+    files = sorted(p for p in Path(args.policy).iterdir() if p.is_file() and not p.name.startswith("."))
+    return {
+        "policy_files_sha256": files_fingerprint(files),
+        "profile_sha256": files_fingerprint([args.profile]) if args.profile is not None else None,
+        "guidance": args.guidance,
+    }
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="manidp", description="ManiDP: manipulability-aware diffusion policy tools."
-    )
+    parser = _Parser(prog="manidp", description="ManiDP: manipulability-aware diffusion policy tools.")
     parser.add_argument("--version", action="version", version=f"manidp {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
     p = sub.add_parser(
         "synth-bme",
@@ -365,9 +471,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["turning", "gentle"],
         help="turning: elongated, rotating ellipsoids; gentle: round, slowly changing (default turning)",
     )
-    p.add_argument("--demos", type=int, default=5, help="number of demonstrations (default 5)")
-    p.add_argument("--steps", type=int, default=100, help="steps per demonstration at 10 Hz (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--demos", type=positive_int, default=5, help="number of demonstrations (default 5)")
+    p.add_argument(
+        "--steps", type=positive_int, default=100, help="steps per demonstration at 10 Hz (default 100)"
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     p.add_argument("--out", type=Path, required=True, help="output .npz file")
     p.set_defaults(func=_cmd_synth_bme)
 
@@ -382,7 +490,10 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--npz", type=Path, help="demonstrations (.npz with keys t and X)")
     src.add_argument("--data", type=Path, help="folder of HDF5 episodes (the expert demonstrations)")
     p.add_argument(
-        "--robot", default=None, help="with --data: compute BMEs from qpos for this robot (e.g. aloha)"
+        "--robot",
+        default=None,
+        choices=ROBOTS,
+        help="with --data: compute BMEs from qpos for this robot (e.g. aloha)",
     )
     p.add_argument(
         "--kind", default="bam", choices=["bam", "brm"], help="with --data: BAM or BRM (default bam)"
@@ -399,9 +510,14 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["spd", "euclidean"],
         help="spd: Riemannian SPD-GMM (default); euclidean: flat GMM-GMR baseline",
     )
-    p.add_argument("--components", type=int, default=5, help="number of Gaussian components (default 5)")
     p.add_argument(
-        "--reg", type=float, default=1e-4, help="relative covariance regularisation (default 1e-4)"
+        "--components", type=positive_int, default=5, help="number of Gaussian components (default 5)"
+    )
+    p.add_argument(
+        "--reg",
+        type=nonnegative_float,
+        default=1e-4,
+        help="relative covariance regularisation (default 1e-4)",
     )
     p.add_argument("--out", type=Path, required=True, help="output model file (.json)")
     p.add_argument("--plot", type=Path, default=None, help="also write a PNG of the eigenvalue profiles")
@@ -415,8 +531,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--robot", default="aloha", choices=["aloha", "nova2_xtrainer"], help="robot (default aloha)"
     )
-    p.add_argument("--steps", type=int, default=100, help="steps at 10 Hz (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--steps", type=_at_least_two, default=100, help="steps at 10 Hz, >= 2 (default 100)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     p.add_argument("--out", type=Path, required=True, help="output .hdf5 file")
     p.set_defaults(func=_cmd_synth_episode)
 
@@ -455,11 +571,11 @@ def build_parser() -> argparse.ArgumentParser:
         "successful episodes; resumable (existing episodes are kept).",
     )
     p.add_argument("--task", required=True, help="task name (e.g. box_lifting)")
-    p.add_argument("--n", type=int, default=100, help="successful episodes to record (default 100)")
+    p.add_argument("--n", type=positive_int, default=100, help="successful episodes to record (default 100)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--workers", type=positive_int, default=1, help="parallel processes (default 1)")
     p.add_argument("--cameras", nargs="*", default=[], help="cameras to record (e.g. top angle)")
-    p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="first episode seed (default 0)")
     p.add_argument(
         "--posture",
         choices=["mixed", "compatible", "incompatible"],
@@ -476,9 +592,11 @@ def build_parser() -> argparse.ArgumentParser:
         "do-nothing policy and open-loop replays of recorded demonstrations, on fixed seeds.",
     )
     p.add_argument("task", help="task name (e.g. box_lifting)")
-    p.add_argument("--episodes", type=int, default=50, help="seeded episodes per policy (default 50)")
     p.add_argument(
-        "--replays", type=int, default=10, help="demonstrations recorded and replayed (default 10)"
+        "--episodes", type=positive_int, default=50, help="seeded episodes per policy (default 50)"
+    )
+    p.add_argument(
+        "--replays", type=positive_int, default=10, help="demonstrations recorded and replayed (default 10)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
@@ -500,15 +618,22 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="switch manipulability guidance (default: as saved; off = DP from the same weights)",
     )
-    p.add_argument("--scale", type=float, default=None, help="guidance scale lambda (default: as saved)")
+    p.add_argument(
+        "--scale", type=nonnegative_float, default=None, help="guidance scale lambda >= 0 (default: as saved)"
+    )
     p.add_argument("--variant", choices=["mean", "eps"], default=None, help="guidance form (default: saved)")
     p.add_argument(
         "--profile", type=Path, default=None, help="SPD-GMR profile JSON to guide a DP folder with"
     )
-    p.add_argument("--episodes", type=int, default=50, help="seeded episodes (default 50)")
-    p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
+    p.add_argument("--episodes", type=positive_int, default=50, help="seeded episodes (default 50)")
+    p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default 1)")
     p.add_argument(
-        "--video", type=int, nargs="?", const=3, default=0, help="record the first N episodes (bare: 3)"
+        "--video",
+        type=nonnegative_int,
+        nargs="?",
+        const=3,
+        default=0,
+        help="record the first N episodes (bare: 3)",
     )
     p.add_argument("--camera", default="angle", help="camera of the videos (default angle)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
@@ -523,8 +648,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("episode", type=Path, help="episode file (.hdf5)")
     p.add_argument("--out", type=Path, required=True, help="output video (.mp4)")
     p.add_argument("--camera", default="angle", help="camera (default angle)")
-    p.add_argument("--height", type=int, default=240, help="image height (default 240)")
-    p.add_argument("--width", type=int, default=320, help="image width (default 320)")
+    p.add_argument("--height", type=positive_int, default=240, help="image height in pixels (default 240)")
+    p.add_argument("--width", type=positive_int, default=320, help="image width in pixels (default 320)")
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser(
@@ -543,33 +668,56 @@ def build_parser() -> argparse.ArgumentParser:
         help="dp, or manidp: the same training, saved with --profile and guidance settings (default dp)",
     )
     p.add_argument("--profile", type=Path, default=None, help="SPD-GMR profile JSON (for --policy manidp)")
-    p.add_argument("--scale", type=float, default=0.5, help="guidance scale lambda for manidp (default 0.5)")
+    p.add_argument(
+        "--scale", type=nonnegative_float, default=0.5, help="guidance scale lambda for manidp (default 0.5)"
+    )
     p.add_argument("--preset", default="cpu", choices=["cpu", "paper"], help="network size (default cpu)")
-    p.add_argument("--down-dims", default=None, help="UNet widths overriding the preset, e.g. 32,64")
+    p.add_argument(
+        "--down-dims",
+        type=positive_int_list,
+        default=None,
+        help="UNet widths overriding the preset, e.g. 32,64",
+    )
     p.add_argument(
         "--cameras",
         nargs="+",
         default=None,
         help="cameras the policy sees (ResNet-18 encoders; default none)",
     )
-    p.add_argument("--steps", type=int, default=2000, help="optimisation steps (default 2000)")
+    p.add_argument("--steps", type=positive_int, default=2000, help="optimisation steps (default 2000)")
     p.add_argument(
-        "--batch-size", type=int, default=128, help="global batch size, split over processes (default 128)"
+        "--batch-size",
+        type=positive_int,
+        default=128,
+        help="global batch size, split over processes (default 128)",
     )
-    p.add_argument("--lr", type=float, default=1e-4, help="peak learning rate (default 1e-4)")
-    p.add_argument("--warmup-steps", type=int, default=500, help="LR warm-up steps (default 500)")
+    p.add_argument("--lr", type=positive_float, default=1e-4, help="peak learning rate (default 1e-4)")
+    p.add_argument("--warmup-steps", type=nonnegative_int, default=500, help="LR warm-up steps (default 500)")
     p.add_argument(
-        "--checkpoint-every", type=int, default=500, help="steps between checkpoints (default 500)"
+        "--checkpoint-every", type=positive_int, default=500, help="steps between checkpoints (default 500)"
     )
-    p.add_argument("--log-every", type=int, default=50, help="steps between metrics rows (default 50)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument(
-        "--robot", default=None, help="robot to compute BMEs for files that lack them (e.g. aloha)"
+        "--log-every", type=positive_int, default=50, help="steps between metrics rows (default 50)"
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--robot",
+        default=None,
+        choices=ROBOTS,
+        help="robot to compute BMEs for files that lack them (e.g. aloha)",
     )
     p.add_argument(
         "--kind", default="bam", choices=["bam", "brm"], help="BME kind for such files (default bam)"
     )
-    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument(
+        "--resume", action="store_true", help="continue from OUT/checkpoint (with the same settings)"
+    )
+    group.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start afresh in an OUT that holds an earlier run's checkpoint (removes it and its metrics)",
+    )
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser(
@@ -579,23 +727,48 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     p.add_argument(
-        "--demos", type=int, default=5, help="demonstrations per scenario (default 5, as in the paper)"
+        "--demos",
+        type=positive_int,
+        default=5,
+        help="demonstrations per scenario (default 5, as in the paper)",
     )
-    p.add_argument("--components", type=int, default=5, help="GMM components (default 5, as in the paper)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--components", type=positive_int, default=5, help="GMM components (default 5, as in the paper)"
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     p.add_argument("--no-plots", action="store_true", help="skip the pictures")
     p.set_defaults(func=_cmd_demo)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; its exit status. Expected failures (bad input, unreadable or unwritable
+    files: ManidpError and OSError) print one line `manidp COMMAND: error: ...` and return 2; an
+    interrupt returns 130; any other exception is a bug and keeps its traceback."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return args.func(args)
     except ManidpError as err:
-        print(f"manidp {args.command}: error: {err}", file=sys.stderr)
-        return 2
+        return _fail(args.command, str(err))
+    except OSError as err:
+        return _fail(args.command, _os_message(err))
+    except KeyboardInterrupt:
+        print(f"manidp {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _fail(command: str, message: str) -> int:
+    one_line = " ".join(message.split())
+    print(f"manidp {command}: error: {one_line}", file=sys.stderr)
+    return 2
+
+
+def _os_message(err: OSError) -> str:
+    """'PATH: reason' for an OSError (the path it names, the system's reason)."""
+    where = " -> ".join(str(f) for f in (err.filename, err.filename2) if f is not None)
+    reason = err.strerror or str(err)
+    return f"{where}: {reason}" if where else reason
 
 
 if __name__ == "__main__":

@@ -78,7 +78,7 @@ def test_resume_refuses_other_runs(data, tmp_path):
     with pytest.raises(FileFormatError, match="nothing to resume"):
         train(_cfg(data, tmp_path / "none"), resume=True, progress=False)
     train(_cfg(data, tmp_path / "run"), progress=False)
-    with pytest.raises(ResumeError, match="other settings .*policy_overrides"):
+    with pytest.raises(ResumeError, match=r"other settings .*policy_overrides"):
         cfg = _cfg(data, tmp_path / "run")
         cfg.policy_overrides = {"down_dims": (16, 48), "step_embed_dim": 16}
         train(cfg, resume=True, progress=False)

@@ -78,9 +78,14 @@ class MinMaxNormalizer:
             or "max" not in data
         ):
             raise FileFormatError(f"not a min/max normaliser: {str(data)[:80]}")
-        lo, hi = np.asarray(data["min"], dtype=np.float64), np.asarray(data["max"], dtype=np.float64)
+        try:
+            lo, hi = np.asarray(data["min"], dtype=np.float64), np.asarray(data["max"], dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise FileFormatError(f"normaliser min / max must be lists of numbers ({err})") from err
         if lo.shape != hi.shape or lo.ndim != 1:
             raise FileFormatError(
                 f"normaliser min and max must be vectors of one length, got {lo.shape} and {hi.shape}"
             )
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or (hi < lo).any():
+            raise FileFormatError("normaliser min and max must be finite, with min <= max")
         return cls(lo, hi)

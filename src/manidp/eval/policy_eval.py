@@ -19,7 +19,8 @@ Outputs in `cfg.out`:
   affine-invariant distance between the environment's BME and the profile's GMR mean at
   t = step / fps; null without a profile), difficulty, steps, wall_s. A rerun skips the seeds
   already there (resume); `eval_config.json` records what the lines were computed with, and a
-  rerun with another task, seeds, sampling seed, policy or observation cameras is refused.
+  rerun with another task, seeds, sampling seed, policy (its name and `policy_source`: another
+  folder or profile of the same name) or observation cameras is refused.
 - `summary.json` (atomic): MSR, TCI and bme_distance mean / std (over episodes, ddof 0),
   MRA = mean over episodes of exp(-bme_distance), the task, the policy, the seeds.
 - `videos/episode_<seed>.mp4` for the first `cfg.video` episodes (only when they run).
@@ -55,7 +56,8 @@ from manidp.sim.rollout import run_episode
 from manidp.sim.scene import CAMERAS
 from manidp.sim.tasks import TASKS
 from manidp.spd.riemann import distance_sq
-from manidp.utils.io import read_json, write_json_atomic
+from manidp.utils.io import prepare_output_dir, read_json, rewrite_lines, write_json_atomic
+from manidp.utils.process import die_with_parent
 
 EVAL_SEED = 30_000
 """Episode i is seeded EVAL_SEED + i: disjoint from demonstrations (0 ...), validation (10 000 ...)
@@ -79,6 +81,9 @@ class EvalConfig:
     sampling_seed: mixed with each episode's seed to seed the policy's torch.Generator.
     label: the policy's name in the outputs (default: its `name` attribute, else its class name);
     name variants of one policy apart (e.g. guidance scales) so that their folders are not mixed.
+    policy_source: what else identifies the policy (e.g. fingerprints of its files and profile, as
+    `manidp eval` records): a resumed run must match it, so two policies of one name never share
+    a folder.
     """
 
     task: str
@@ -93,6 +98,7 @@ class EvalConfig:
     sampling_seed: int = 0
     plot: bool = True
     label: str | None = None
+    policy_source: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
@@ -129,6 +135,7 @@ class EvalConfig:
             "policy": policy_name,
             "cameras": list(self.cameras),
             "image_size": list(self.image_size) if self.cameras else None,
+            "policy_source": self.policy_source,
         }
 
 
@@ -245,6 +252,7 @@ _WORKER: dict[str, EpisodeRunner] = {}
 
 
 def _init_worker(make_policy: Callable[[], Any], cfg: EvalConfig) -> None:
+    die_with_parent()  # a killed evaluation leaves no orphaned workers
     torch.set_num_threads(1)  # one core per worker
     _WORKER["runner"] = EpisodeRunner(make_policy(), cfg)
 
@@ -262,7 +270,10 @@ def load_records(out: str | Path) -> list[dict[str, Any]]:
     path = Path(out) / EPISODES_FILE
     if not path.exists():
         return []
-    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    except UnicodeDecodeError as err:
+        raise FileFormatError(f"{path} is not an episode-records file (not UTF-8 text: {err})") from err
     records = []
     for i, line in enumerate(lines):
         try:
@@ -271,8 +282,7 @@ def load_records(out: str | Path) -> list[dict[str, Any]]:
                 raise ValueError("incomplete record")
         except ValueError as err:
             if i == len(lines) - 1:
-                with path.open("w", encoding="utf-8") as f:  # drop the torn last line
-                    f.writelines(lines[:-1])
+                rewrite_lines(path, lines[:-1])  # drop the torn last line (atomic)
                 break
             raise FileFormatError(
                 f"{path}, line {i + 1}, is not an episode record ({err}); expected JSON with keys "
@@ -379,7 +389,7 @@ def evaluate_policy(make_policy: Callable[[], Any], cfg: EvalConfig, progress: b
     out = cfg.out
     policy = _check_policy(make_policy())
     name = cfg.label or policy_name(policy)
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_output_dir(out)
     records = load_records(out)
     _check_folder(out, cfg.identity(name), bool(records))
     done = {r["seed"]: r for r in records}

@@ -12,9 +12,10 @@ from typing import Any
 
 import torch
 
-from manidp.errors import FileFormatError
+from manidp.errors import FileFormatError, InvalidInputError, ManidpError
 from manidp.learning.gaussian import (
     check_fit_inputs,
+    check_loaded_model,
     check_model_dim,
     check_model_format,
     check_query,
@@ -46,9 +47,9 @@ class EuclideanGMM:
         self, n_components: int = 5, *, reg: float = 1e-4, max_iter: int = 100, tol: float = 1e-4
     ) -> None:
         if int(n_components) < 1:
-            raise ValueError(f"n_components must be >= 1, got {n_components}")
+            raise InvalidInputError(f"n_components must be >= 1, got {n_components}")
         if reg < 0:
-            raise ValueError(f"reg must be >= 0, got {reg}")
+            raise InvalidInputError(f"reg must be >= 0, got {reg}")
         self.n_components = int(n_components)
         self.reg = float(reg)
         self.max_iter = int(max_iter)
@@ -168,6 +169,11 @@ class EuclideanGMM:
             restore_fit_history(model, data)
         except KeyError as err:
             raise FileFormatError(f"{source} lacks the EuclideanGMM field {err.args[0]!r}") from err
+        except ManidpError as err:
+            raise FileFormatError(f"{source}: {err}") from err
+        except (TypeError, ValueError) as err:  # unknown config keys, values that are not numbers
+            raise FileFormatError(f"{source} is not a valid EuclideanGMM file ({err})") from err
+        check_loaded_model(model, source, "EuclideanGMM")
         return model
 
     @classmethod

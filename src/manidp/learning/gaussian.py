@@ -121,3 +121,20 @@ def restore_fit_history(model: Any, data: dict[str, Any]) -> None:
     model.n_iter_ = int(data.get("n_iter", 0))
     model.converged_ = bool(data.get("converged", False))
     model.log_likelihood_history_ = [float(v) for v in data.get("log_likelihood_history", [])]
+
+
+def check_loaded_model(model: Any, source: str, what: str) -> None:
+    """Values a saved model must hold: priors finite, >= 0 and summing to 1, time means finite."""
+    priors = model.priors_
+    if (
+        not bool(torch.isfinite(priors).all())
+        or bool((priors < 0).any())
+        or abs(float(priors.sum()) - 1) > 1e-6
+    ):
+        raise FileFormatError(
+            f"{source}: {what} priors must be finite, >= 0 and sum to 1, got {priors.tolist()}"
+        )
+    for name in ("time_means_", "means_", "reg_diag_"):
+        value = getattr(model, name, None)
+        if value is not None and not bool(torch.isfinite(value).all()):
+            raise FileFormatError(f"{source}: {what} field {name.rstrip('_')!r} holds NaN or inf")

@@ -12,9 +12,10 @@ from typing import Any
 
 import torch
 
-from manidp.errors import FileFormatError, InvalidInputError
+from manidp.errors import FileFormatError, InvalidInputError, ManidpError
 from manidp.learning.gaussian import (
     check_fit_inputs,
+    check_loaded_model,
     check_model_dim,
     check_model_format,
     check_query,
@@ -64,9 +65,9 @@ class SPDGMM:
         gmr_iters: int = 20,
     ) -> None:
         if int(n_components) < 1:
-            raise ValueError(f"n_components must be >= 1, got {n_components}")
+            raise InvalidInputError(f"n_components must be >= 1, got {n_components}")
         if reg < 0:
-            raise ValueError(f"reg must be >= 0, got {reg}")
+            raise InvalidInputError(f"reg must be >= 0, got {reg}")
         self.n_components = int(n_components)
         self.reg = float(reg)
         self.max_iter = int(max_iter)
@@ -268,7 +269,15 @@ class SPDGMM:
             model.metadata = dict(data.get("metadata", {}))
         except KeyError as err:
             raise FileFormatError(f"{source} lacks the SPDGMM field {err.args[0]!r}") from err
-        check_spd(model.covariances_, "covariances")
+        except ManidpError as err:
+            raise FileFormatError(f"{source}: {err}") from err
+        except (TypeError, ValueError) as err:  # unknown config keys, values that are not numbers
+            raise FileFormatError(f"{source} is not a valid SPDGMM file ({err})") from err
+        try:
+            check_spd(model.covariances_, "covariances")
+        except ManidpError as err:
+            raise FileFormatError(f"{source}: {err}") from err
+        check_loaded_model(model, source, "SPDGMM")
         return model
 
     @classmethod

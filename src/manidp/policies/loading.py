@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from manidp.errors import FileFormatError
+from manidp.errors import FileFormatError, InvalidInputError, ManidpError
 from manidp.learning.spd_gmm import SPDGMM
 from manidp.policies.diffusion.policy import DiffusionPolicy, read_policy_metadata
 from manidp.policies.guidance import GuidanceConfig
@@ -27,28 +27,51 @@ def load_policy(
     GuidanceConfig fields (scale, variant, clip, clip_value).
     """
     if guidance not in (None, "on", "off"):
-        raise ValueError(f"guidance must be 'on', 'off' or None, got {guidance!r}")
+        raise InvalidInputError(f"guidance must be 'on', 'off' or None, got {guidance!r}")
     meta = read_policy_metadata(folder)
     kind = meta.get("type")
     if kind == ManiDPPolicy.policy_type:
-        policy = ManiDPPolicy.from_pretrained(folder)
         if profile is not None:
-            raise ValueError(f"{folder} is a ManiDP folder with its own profile; do not pass another")
+            raise InvalidInputError(
+                f"{folder} is a ManiDP folder with its own profile; do not pass --profile"
+            )
+        try:
+            policy = ManiDPPolicy.from_pretrained(folder)
+        except ManidpError:
+            raise
+        except (TypeError, ValueError) as err:  # config values the constructors refuse
+            raise FileFormatError(
+                f"{Path(folder) / 'config.json'} holds bad ManiDP settings ({err})"
+            ) from err
         enabled = None if guidance is None else guidance == "on"
-        return policy.with_guidance(enabled, **guidance_changes)
+        try:
+            return policy.with_guidance(enabled, **guidance_changes)
+        except ManidpError:
+            raise
+        except (TypeError, ValueError) as err:
+            raise InvalidInputError(f"guidance settings {guidance_changes} for {folder}: {err}") from err
     if kind != DiffusionPolicy.policy_type:
         raise FileFormatError(f"{folder} holds an unknown policy type {kind!r}")
     policy = DiffusionPolicy.from_pretrained(folder)
     model = SPDGMM.load(profile) if profile is not None else None
     if guidance != "on":
         if guidance_changes:
-            raise ValueError(f"guidance settings {sorted(guidance_changes)} need guidance 'on'")
+            raise InvalidInputError(
+                f"{folder} is a DP folder: guidance settings {sorted(guidance_changes)} need guidance 'on' "
+                "(and a profile)"
+            )
         policy.profile = model
         return policy
     if model is None:
-        raise ValueError(f"{folder} is a DP folder: guidance 'on' needs profile= (an SPD-GMR profile JSON)")
+        raise InvalidInputError(
+            f"{folder} is a DP folder: guidance 'on' needs a profile (--profile, an SPD-GMR profile JSON)"
+        )
     robot = robot or model.metadata.get("robot")
     if robot is None:
-        raise ValueError("the profile does not name its robot; pass robot= (e.g. 'aloha')")
+        raise InvalidInputError(f"the profile {profile} does not name its robot; pass robot= (e.g. 'aloha')")
     changes = {"kind": model.metadata.get("kind", "bam"), **guidance_changes}
-    return ManiDPPolicy.from_diffusion(policy, model, robot, GuidanceConfig(**changes))
+    try:
+        guidance_config = GuidanceConfig(**changes)
+        return ManiDPPolicy.from_diffusion(policy, model, robot, guidance_config)
+    except ValueError as err:  # settings that do not fit the profile (robot, kind, variant)
+        raise InvalidInputError(f"guidance of {folder} with profile {profile}: {err}") from err

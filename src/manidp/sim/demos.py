@@ -27,6 +27,7 @@ from manidp.errors import FileFormatError, InvalidInputError, ResumeError
 from manidp.sim.env import BimanualEnv
 from manidp.sim.experts import POSTURE_RANGES, make_expert
 from manidp.sim.rollout import EpisodeRecord, run_episode
+from manidp.sim.tasks import TASKS
 from manidp.utils.io import prepare_output_dir, read_json, write_json_atomic
 from manidp.utils.process import die_with_parent
 
@@ -161,6 +162,8 @@ def generate_demos(cfg: DemoConfig) -> dict:
             raise InvalidInputError(f"{name} must be at least 1, got {getattr(cfg, name)}")
     if cfg.posture not in POSTURE_CHOICES:
         raise InvalidInputError(f"posture must be one of {list(POSTURE_CHOICES)}, got {cfg.posture!r}")
+    if cfg.task not in TASKS:
+        raise InvalidInputError(f"unknown task {cfg.task!r}; expected one of {sorted(TASKS)}")
     out = prepare_output_dir(cfg.out)
     _check_folder(out, cfg)
     _remove_temporaries(out)

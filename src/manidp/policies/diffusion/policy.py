@@ -16,12 +16,13 @@ from typing import Any
 import numpy as np
 import torch
 from diffusers import DDIMScheduler, DDPMScheduler
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
 from manidp.data.dataset import OBS_KEYS, bme_features
 from manidp.data.normalizer import MinMaxNormalizer
-from manidp.errors import FileFormatError, ShapeError
+from manidp.errors import FileFormatError, ManidpError, ShapeError
 from manidp.policies.diffusion.config import DiffusionConfig
 from manidp.policies.diffusion.network import NoisePredictor
 from manidp.utils.io import atomic_path, write_json_atomic
@@ -213,12 +214,23 @@ class DiffusionPolicy(nn.Module):
     @classmethod
     def _build(cls, folder: str | Path, meta: dict[str, Any], **kwargs: Any) -> DiffusionPolicy:
         folder = Path(folder)
-        policy = cls(
-            DiffusionConfig.from_dict(meta["config"]),
-            {k: MinMaxNormalizer.from_dict(v) for k, v in meta["normalizers"].items()},
-            **kwargs,
-        )
-        weights = load_file(str(folder / WEIGHTS_FILE))
+        try:
+            config = DiffusionConfig.from_dict(meta["config"])
+            normalizers = {k: MinMaxNormalizer.from_dict(v) for k, v in meta["normalizers"].items()}
+        except (TypeError, ValueError, AttributeError) as err:
+            raise FileFormatError(f"{folder / CONFIG_FILE} holds a bad policy config ({err})") from err
+        try:
+            policy = cls(config, normalizers, **kwargs)
+        except ManidpError:
+            raise
+        except ValueError as err:  # e.g. normalizers missing for an observation key
+            raise FileFormatError(f"{folder / CONFIG_FILE}: {err}") from err
+        try:
+            weights = load_file(str(folder / WEIGHTS_FILE))
+        except SafetensorError as err:
+            raise FileFormatError(
+                f"{folder / WEIGHTS_FILE} is not a readable safetensors file ({err})"
+            ) from err
         expected = policy.model.state_dict()
         bad = [k for k in expected if k not in weights or weights[k].shape != expected[k].shape]
         extra = [k for k in weights if k not in expected]
@@ -234,12 +246,14 @@ class DiffusionPolicy(nn.Module):
 def read_policy_metadata(folder: str | Path, expected: str | None = None) -> dict[str, Any]:
     """config.json of a policy folder, checked for the files every policy folder has."""
     folder = Path(folder)
+    if not folder.is_dir():
+        raise FileFormatError(f"{folder} is not a policy folder (no such folder)")
     for name in (CONFIG_FILE, WEIGHTS_FILE):
         if not (folder / name).exists():
             raise FileFormatError(f"{folder} has no {name}; expected a folder written by save_pretrained")
     try:
-        meta = json.loads((folder / CONFIG_FILE).read_text())
-    except json.JSONDecodeError as err:
+        meta = json.loads((folder / CONFIG_FILE).read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise FileFormatError(f"{folder / CONFIG_FILE} is not valid JSON ({err})") from err
     if not isinstance(meta, dict) or "config" not in meta or "normalizers" not in meta:
         raise FileFormatError(f"{folder / CONFIG_FILE} lacks 'config' / 'normalizers'")
