@@ -285,3 +285,40 @@ def test_config_values_are_checked_before_anything_runs(data, tmp_path):
         with pytest.raises(InvalidInputError, match=field):
             train(cfg, progress=False)
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.slow
+def test_sigkilled_training_resumes_to_the_uninterrupted_result(data, tmp_path):
+    """`manidp train` in a subprocess, SIGKILLed at whatever moment it has reached after its
+    third checkpoint (mid-step, mid-save or mid-row), then resumed: the same weights and rows as
+    one uninterrupted run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.path.join(root, "src")}
+    args = ["--data", str(data), "--down-dims", "16,32", "--steps", "40", "--batch-size", "8"]
+    args += ["--warmup-steps", "2", "--checkpoint-every", "1", "--log-every", "1", "--seed", "3"]
+
+    def manidp(out, *extra):
+        cmd = [sys.executable, "-m", "manidp", "train", *args, "--out", str(out), *extra]
+        return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    straight = manidp(tmp_path / "straight")
+    assert straight.wait(timeout=600) == 0, straight.stderr.read()[-2000:]
+    out = tmp_path / "killed"
+    proc = manidp(out)
+    deadline = time.time() + 300
+    while time.time() < deadline and (ckpt_io.find_checkpoint(out / "checkpoint") or (None, 0))[1] < 3:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "policy").exists()  # killed before the end
+    resumed = manidp(out, "--resume")
+    assert resumed.wait(timeout=600) == 0, resumed.stderr.read()[-2000:]
+    _same_weights(tmp_path / "straight", out)
+    assert _rows(out) == _rows(tmp_path / "straight")
+    assert [r["step"] for r in _rows(out)] == list(range(1, 41))
