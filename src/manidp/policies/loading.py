@@ -7,6 +7,7 @@ from typing import Any
 
 from manidp.errors import FileFormatError
 from manidp.learning.spd_gmm import SPDGMM
+from manidp.policies.act.policy import ACTPolicy
 from manidp.policies.diffusion.policy import DiffusionPolicy, read_policy_metadata
 from manidp.policies.guidance import GuidanceConfig
 from manidp.policies.manidp.policy import ManiDPPolicy
@@ -18,7 +19,7 @@ def load_policy(
     profile: str | Path | None = None,
     robot: str | None = None,
     **guidance_changes: Any,
-) -> DiffusionPolicy:
+) -> DiffusionPolicy | ACTPolicy:
     """The policy saved in `folder`.
 
     guidance: None keeps the folder's setting; "on" / "off" switch it (a ManiDP folder sampled
@@ -30,6 +31,10 @@ def load_policy(
         raise ValueError(f"guidance must be 'on', 'off' or None, got {guidance!r}")
     meta = read_policy_metadata(folder)
     kind = meta.get("type")
+    if kind == ACTPolicy.policy_type:
+        if guidance == "on" or profile is not None or guidance_changes:
+            raise ValueError(f"{folder} is an ACT folder: manipulability guidance applies to DP folders only")
+        return ACTPolicy.from_pretrained(folder)
     if kind == ManiDPPolicy.policy_type:
         policy = ManiDPPolicy.from_pretrained(folder)
         if profile is not None:

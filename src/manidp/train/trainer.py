@@ -1,4 +1,6 @@
-"""Training the diffusion policy: AdamW, cosine LR with warm-up, EMA of the weights, validation loss,
+"""Training any policy of `manidp.policies.POLICIES` (the diffusion policy by default, ACT): AdamW, cosine
+LR with warm-up (or the policy's own optimiser preset), EMA of the weights (where the policy's users
+expect one: DP yes, ACT no; `TrainConfig.ema` switches it), validation loss,
 atomic periodic checkpoints, resume, a progress bar and metrics.jsonl; one process or several (DDP
 through `accelerate launch`, e.g. `accelerate launch --multi_gpu --num_processes 2 -m manidp train ...`,
 which runs over gloo on a CPU machine).
@@ -9,9 +11,9 @@ a checkpoint takes the same steps as an uninterrupted one and ends with the same
 each of the P processes draws batch_size / P windows and the gradients are averaged, so every rank
 holds the same weights; OUT/ddp.json records a checksum of each rank's weights at the end.
 
-    OUT/checkpoint/   model.safetensors, ema.safetensors, optimizer.pt (tensors only, loaded with
+    OUT/checkpoint/   model.safetensors, ema.safetensors (with EMA), optimizer.pt (tensors only, loaded with
                       weights_only=True), state.json (step, LR schedule, config)
-    OUT/policy/       the EMA policy (DiffusionPolicy.save_pretrained), written at the end
+    OUT/policy/       the (EMA) policy (save_pretrained), written at the end
     OUT/metrics.jsonl one JSON object per logged step
 """
 
@@ -27,14 +29,14 @@ from typing import Any
 import numpy as np
 import torch
 from accelerate import Accelerator
-from diffusers.optimization import get_cosine_schedule_with_warmup
+from diffusers.optimization import get_scheduler
 from diffusers.training_utils import EMAModel
 from safetensors.torch import load_file, save_file
 from tqdm.auto import tqdm
 
 from manidp.data.dataset import EpisodeWindows, episode_files, load_episode, split_episodes
 from manidp.errors import FileFormatError
-from manidp.policies.diffusion import DiffusionConfig, DiffusionPolicy
+from manidp.policies.registry import policy_classes
 from manidp.utils.io import write_json_atomic
 
 
@@ -42,6 +44,7 @@ from manidp.utils.io import write_json_atomic
 class TrainConfig:
     data: Path
     out: Path
+    policy: str = "dp"  # a name in manidp.policies.POLICIES: "dp" or "act"
     preset: str = "cpu"
     steps: int = 2000
     batch_size: int = 128
@@ -50,6 +53,7 @@ class TrainConfig:
     warmup_steps: int = 500
     ema_power: float = 0.75
     ema_max_decay: float = 0.9999
+    ema: bool | None = None  # None: as the policy's users expect (DP on, ACT off)
     val_fraction: float = 0.1
     checkpoint_every: int = 500
     log_every: int = 50
@@ -87,8 +91,8 @@ def _weights_checksum(model: torch.nn.Module) -> torch.Tensor:
 def _save_checkpoint(
     folder: Path,
     net: torch.nn.Module,
-    policy: DiffusionPolicy,
-    ema: EMAModel,
+    policy: torch.nn.Module,
+    ema: EMAModel | None,
     optimizer,
     scheduler,
     step: int,
@@ -103,15 +107,16 @@ def _save_checkpoint(
         {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()},
         str(tmp / "model.safetensors"),
     )
-    save_file(
-        {f"p{i}": p.detach().cpu().contiguous() for i, p in enumerate(ema.shadow_params)},
-        str(tmp / "ema.safetensors"),
-    )
+    if ema is not None:
+        save_file(
+            {f"p{i}": p.detach().cpu().contiguous() for i, p in enumerate(ema.shadow_params)},
+            str(tmp / "ema.safetensors"),
+        )
     torch.save(optimizer.state_dict(), tmp / "optimizer.pt")
     state = {
         "step": step,
         "scheduler": scheduler.state_dict(),
-        "ema_optimization_step": int(ema.optimization_step),
+        "ema_optimization_step": int(ema.optimization_step) if ema is not None else None,
         "config": cfg.to_dict(),
         "policy_config": policy.config.to_dict(),
         "normalizers": {k: n.to_dict() for k, n in policy.normalizers.items()},
@@ -124,16 +129,12 @@ def _save_checkpoint(
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _datasets(cfg: TrainConfig, policy_cfg: DiffusionConfig) -> tuple[EpisodeWindows, EpisodeWindows | None]:
+def _datasets(cfg: TrainConfig, policy_cfg: Any) -> tuple[EpisodeWindows, EpisodeWindows | None]:
     train_files, val_files = split_episodes(episode_files(cfg.data), cfg.val_fraction, cfg.seed)
     load = lambda files: [  # noqa: E731
         load_episode(f, robot=cfg.robot, kind=cfg.kind, cameras=policy_cfg.cameras) for f in files
     ]
-    kw = dict(
-        horizon=policy_cfg.horizon,
-        n_obs_steps=policy_cfg.n_obs_steps,
-        n_action_steps=policy_cfg.n_action_steps,
-    )
+    kw = policy_cfg.window_kwargs()
     return EpisodeWindows(load(train_files), **kw), (
         EpisodeWindows(load(val_files), **kw) if val_files else None
     )
@@ -147,8 +148,8 @@ def make_accelerator() -> Accelerator:
 
 def train(
     cfg: TrainConfig, resume: bool = False, progress: bool = True, accelerator: Accelerator | None = None
-) -> DiffusionPolicy:
-    """Train (or resume) and return the EMA policy, also saved in OUT/policy (by the main process)."""
+) -> torch.nn.Module:
+    """Train (or resume) and return the (EMA) policy, also saved in OUT/policy (by the main process)."""
     accelerator = accelerator or make_accelerator()
     rank, world, main = accelerator.process_index, accelerator.num_processes, accelerator.is_main_process
     if cfg.batch_size % world:
@@ -160,37 +161,60 @@ def train(
         if not (ckpt / "state.json").exists():
             raise FileFormatError(f"nothing to resume: no checkpoint in {ckpt}")
         state = json.loads((ckpt / "state.json").read_text())
+        if state["config"].get("policy", "dp") != cfg.policy:
+            raise FileFormatError(
+                f"{ckpt} was written for policy {state['config'].get('policy', 'dp')!r}, not {cfg.policy!r}"
+            )
         if state["config"]["data"] != str(cfg.data) or state["config"]["seed"] != cfg.seed:
             raise FileFormatError(
                 f"{ckpt} was written for data {state['config']['data']!r} / seed "
                 f"{state['config']['seed']}, not {str(cfg.data)!r} / {cfg.seed}"
             )
     torch.manual_seed(cfg.seed)
-    probe = DiffusionConfig.preset(cfg.preset, **cfg.policy_overrides)
+    config_cls, policy_cls = policy_classes(cfg.policy)
+    probe = config_cls.preset(cfg.preset, **cfg.policy_overrides)
     train_set, val_set = _datasets(cfg, probe)
     obs_dims = {k: int(train_set.features[0][k].shape[-1]) for k in ("qpos", "bme_log", "object_state")}
-    policy_cfg = DiffusionConfig.preset(cfg.preset, **{"obs_dims": obs_dims, **cfg.policy_overrides})
-    if state is not None and DiffusionConfig.from_dict(state["policy_config"]) != policy_cfg:
+    policy_cfg = config_cls.preset(cfg.preset, **{"obs_dims": obs_dims, **cfg.policy_overrides})
+    if state is not None and config_cls.from_dict(state["policy_config"]) != policy_cfg:
         raise FileFormatError(
             f"{ckpt} was written with another policy config; start a new run or pass the same one"
         )
-    policy = DiffusionPolicy(policy_cfg, DiffusionPolicy.fit_normalizers(train_set))
-    optimizer = torch.optim.AdamW(policy.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    scheduler = get_cosine_schedule_with_warmup(optimizer, min(cfg.warmup_steps, cfg.steps // 10), cfg.steps)
-    ema = EMAModel(
-        policy.model.parameters(), power=cfg.ema_power, decay=cfg.ema_max_decay, use_ema_warmup=True
+    policy = policy_cls(policy_cfg, policy_cls.fit_normalizers(train_set))
+    opt = {
+        "lr": cfg.lr,
+        "weight_decay": cfg.weight_decay,
+        "schedule": "cosine",
+        **policy_cfg.training_preset(),
+    }
+    optimizer = torch.optim.AdamW(policy.model.parameters(), lr=opt["lr"], weight_decay=opt["weight_decay"])
+    warmup = min(cfg.warmup_steps, cfg.steps // 10)
+    scheduler = get_scheduler(
+        opt["schedule"], optimizer, num_warmup_steps=warmup, num_training_steps=cfg.steps
+    )
+    use_ema = policy_cfg.uses_ema if cfg.ema is None else cfg.ema
+    ema = (
+        EMAModel(policy.model.parameters(), power=cfg.ema_power, decay=cfg.ema_max_decay, use_ema_warmup=True)
+        if use_ema
+        else None
     )
     start = 0
     if state is not None:
         policy.model.load_state_dict(load_file(str(ckpt / "model.safetensors")))
-        shadow = load_file(str(ckpt / "ema.safetensors"))
-        ema.shadow_params = [shadow[f"p{i}"].clone() for i in range(len(shadow))]
-        ema.optimization_step = state["ema_optimization_step"]
+        if use_ema != (ckpt / "ema.safetensors").exists():
+            raise FileFormatError(
+                f"{ckpt} was written with EMA {'off' if use_ema else 'on'}; pass the same ema"
+            )
+        if ema is not None:
+            shadow = load_file(str(ckpt / "ema.safetensors"))
+            ema.shadow_params = [shadow[f"p{i}"].clone() for i in range(len(shadow))]
+            ema.optimization_step = state["ema_optimization_step"]
         optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
         scheduler.load_state_dict(state["scheduler"])
         start = int(state["step"])
     net = policy.model.to(accelerator.device)
-    ema.to(accelerator.device)
+    if ema is not None:
+        ema.to(accelerator.device)
     # the LR scheduler stays unwrapped: one step per optimisation step whatever the process count
     policy.model, optimizer = accelerator.prepare(net, optimizer)
     device = accelerator.device
@@ -210,7 +234,8 @@ def train(
             accelerator.backward(loss)
             optimizer.step()
             scheduler.step()
-            ema.step(net.parameters())
+            if ema is not None:
+                ema.step(net.parameters())
             bar.set_postfix(loss=f"{loss.item():.4f}")
             done = step + 1
             if done % cfg.log_every == 0 or done == cfg.steps:
@@ -240,7 +265,8 @@ def train(
                 out / "ddp.json",
                 {"world_size": world, "weights_checksum_per_rank": sums, "identical": len(set(sums)) == 1},
             )
-    ema.copy_to(net.parameters())
+    if ema is not None:
+        ema.copy_to(net.parameters())
     policy.to("cpu")
     if main:
         policy.save_pretrained(out / "policy")

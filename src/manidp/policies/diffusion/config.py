@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 PRESETS: dict[str, tuple[int, ...]] = {"cpu": (64, 128, 256), "paper": (256, 512, 1024)}
 
@@ -34,6 +34,8 @@ class DiffusionConfig:
     vision_keypoints: int = 32
     vision_feature_dim: int = 64
 
+    uses_ema: ClassVar[bool] = True  # Chi et al. train with an EMA of the weights
+
     @classmethod
     def preset(cls, name: str, **kwargs: Any) -> DiffusionConfig:
         if name not in PRESETS:
@@ -48,6 +50,18 @@ class DiffusionConfig:
     def obs_feature_dim(self) -> int:
         """Width of the UNet's condition: (state + camera features) x n_obs_steps."""
         return (self.state_feature_dim + len(self.cameras) * self.vision_feature_dim) * self.n_obs_steps
+
+    def window_kwargs(self) -> dict[str, int]:
+        """EpisodeWindows arguments for this policy's training samples."""
+        return {
+            "horizon": self.horizon,
+            "n_obs_steps": self.n_obs_steps,
+            "n_action_steps": self.n_action_steps,
+        }
+
+    def training_preset(self) -> dict[str, Any]:
+        """Optimiser settings over manidp.train's own: none, the loop's defaults are this policy's."""
+        return {}
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

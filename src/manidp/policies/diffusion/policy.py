@@ -151,18 +151,7 @@ class DiffusionPolicy(nn.Module):
 
     def observation_features(self, obs: dict[str, Any]) -> dict[str, np.ndarray]:
         """Environment observation (qpos, bme, object_state) -> the policy's per-step features."""
-        feats = {
-            "qpos": np.asarray(obs["qpos"], dtype=np.float64),
-            "bme_log": bme_features(obs["bme"]),
-            "object_state": np.asarray(obs.get("object_state", np.zeros(0)), dtype=np.float64),
-        }
-        for cam in self.config.cameras:
-            if cam not in obs.get("images", {}):
-                raise ShapeError(
-                    f"the policy needs camera {cam!r}; make the environment with cameras=({cam!r},)"
-                )
-            feats[f"images/{cam}"] = np.asarray(obs["images"][cam], dtype=np.uint8)
-        return feats
+        return observation_features(obs, self.config.cameras)
 
     def select_action(self, obs: dict[str, Any], generator: torch.Generator | None = None) -> np.ndarray:
         """One action (14,) for the current observation; a new chunk is sampled every n_action_steps."""
@@ -218,17 +207,38 @@ class DiffusionPolicy(nn.Module):
             {k: MinMaxNormalizer.from_dict(v) for k, v in meta["normalizers"].items()},
             **kwargs,
         )
-        weights = load_file(str(folder / WEIGHTS_FILE))
-        expected = policy.model.state_dict()
-        bad = [k for k in expected if k not in weights or weights[k].shape != expected[k].shape]
-        extra = [k for k in weights if k not in expected]
-        if bad or extra:
-            raise FileFormatError(
-                f"{folder}: the weights do not match its config (e.g. {(bad or extra)[0]!r}); "
-                "was model.safetensors written with another config?"
-            )
-        policy.model.load_state_dict(weights)
+        load_matching_weights(folder, policy.model)
         return policy
+
+
+def observation_features(obs: dict[str, Any], cameras: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Environment observation (qpos, bme, object_state, images) -> per-step policy features:
+    qpos (14,), bme_log (6,), object_state (k,), images/<camera> (H, W, 3) uint8."""
+    feats = {
+        "qpos": np.asarray(obs["qpos"], dtype=np.float64),
+        "bme_log": bme_features(obs["bme"]),
+        "object_state": np.asarray(obs.get("object_state", np.zeros(0)), dtype=np.float64),
+    }
+    for cam in cameras:
+        if cam not in obs.get("images", {}):
+            raise ShapeError(f"the policy needs camera {cam!r}; make the environment with cameras=({cam!r},)")
+        feats[f"images/{cam}"] = np.asarray(obs["images"][cam], dtype=np.uint8)
+    return feats
+
+
+def load_matching_weights(folder: str | Path, module: nn.Module) -> None:
+    """Load folder/model.safetensors into `module`, refusing weights of another config."""
+    folder = Path(folder)
+    weights = load_file(str(folder / WEIGHTS_FILE))
+    expected = module.state_dict()
+    bad = [k for k in expected if k not in weights or weights[k].shape != expected[k].shape]
+    extra = [k for k in weights if k not in expected]
+    if bad or extra:
+        raise FileFormatError(
+            f"{folder}: the weights do not match its config (e.g. {(bad or extra)[0]!r}); "
+            "was model.safetensors written with another config?"
+        )
+    module.load_state_dict(weights)
 
 
 def read_policy_metadata(folder: str | Path, expected: str | None = None) -> dict[str, Any]:
