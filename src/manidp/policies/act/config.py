@@ -16,7 +16,8 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, ClassVar
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # measured for a training step at batch 64 on one thread close to the DP cpu preset's
+    # a training step at batch 64 on one thread: 0.13-0.15 s of CPU time, the DP cpu preset's
+    # 0.16-0.19 s (measured interleaved); paper: about 17x the cpu preset's wall time
     "cpu": dict(dim_model=128, n_heads=4, dim_feedforward=512, n_encoder_layers=2, n_vae_encoder_layers=2),
     "paper": dict(dim_model=512, n_heads=8, dim_feedforward=3200, n_encoder_layers=4, n_vae_encoder_layers=4),
 }
