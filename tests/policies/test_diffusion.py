@@ -101,7 +101,7 @@ def test_save_and_load_round_trip_and_refuse_other_configs(dataset, tmp_path):
     (tmp_path / "p" / "model.safetensors").write_bytes((tmp_path / "q" / "model.safetensors").read_bytes())
     with pytest.raises(FileFormatError, match="do not match its config"):
         DiffusionPolicy.from_pretrained(tmp_path / "p")
-    with pytest.raises(FileFormatError, match=r"no config\.json"):
+    with pytest.raises(FileFormatError, match=r"no config\.json|not a policy folder"):
         DiffusionPolicy.from_pretrained(tmp_path / "missing")
 
 

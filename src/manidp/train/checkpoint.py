@@ -28,7 +28,7 @@ from safetensors.torch import load_file, save_file
 from manidp.errors import FileFormatError, ResumeError
 from manidp.utils.io import read_json, read_jsonl, rewrite_lines, write_json_atomic
 
-FILES = ("model.safetensors", "ema.safetensors", "optimizer.pt", "state.json")
+FILES = ("model.safetensors", "optimizer.pt", "state.json")  # plus ema.safetensors for runs with EMA
 STATE_FILE = "state.json"
 METRICS_FILE = "metrics.jsonl"
 RESUME_KEYS = (
@@ -42,6 +42,8 @@ RESUME_KEYS = (
     "warmup_steps",
     "ema_power",
     "ema_max_decay",
+    "ema",
+    "policy",
     "val_fraction",
     "robot",
     "kind",
@@ -65,6 +67,9 @@ def complete_step(folder: Path) -> int | None:
         state = json.loads((folder / STATE_FILE).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
+    if isinstance(state, dict) and state.get("ema_optimization_step") is not None:
+        if not (folder / "ema.safetensors").is_file():
+            return None
     step = state.get("step") if isinstance(state, dict) else None
     return step if isinstance(step, int) and step >= 0 else None
 
@@ -108,16 +113,18 @@ def remove_checkpoints(folder: Path) -> None:
 def save_checkpoint(
     folder: Path,
     model: dict[str, torch.Tensor],
-    ema: dict[str, torch.Tensor],
+    ema: dict[str, torch.Tensor] | None,
     optimizer: dict[str, Any],
     state: dict[str, Any],
 ) -> None:
-    """Write a checkpoint (state must hold "step") into folder.tmp, then swap it in."""
+    """Write a checkpoint (state must hold "step"; `ema` None for a run without EMA) into
+    folder.tmp, then swap it in."""
     tmp, old = siblings(folder)
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     save_file({k: v.detach().cpu().contiguous() for k, v in model.items()}, str(tmp / "model.safetensors"))
-    save_file({k: v.detach().cpu().contiguous() for k, v in ema.items()}, str(tmp / "ema.safetensors"))
+    if ema is not None:
+        save_file({k: v.detach().cpu().contiguous() for k, v in ema.items()}, str(tmp / "ema.safetensors"))
     torch.save(optimizer, tmp / "optimizer.pt")
     write_json_atomic(tmp / STATE_FILE, state)  # last: its presence marks the folder complete
     if old.exists():  # left by a run killed while removing it; `folder` or `tmp` is complete
@@ -158,10 +165,15 @@ def load_optimizer_state(path: Path) -> dict[str, Any]:
     return state
 
 
+# values of settings that checkpoints written before the setting existed stand for
+LEGACY_DEFAULTS: dict[str, Any] = {"policy": "dp", "ema": None}
+
+
 def settings_diff(stored: dict[str, Any], current: dict[str, Any]) -> list[str]:
     """'key: stored -> current' for each of RESUME_KEYS that differs (compared as JSON)."""
     now = json.loads(json.dumps(current))
-    return [f"{k} {stored.get(k)!r} -> {now.get(k)!r}" for k in RESUME_KEYS if stored.get(k) != now.get(k)]
+    old = {k: stored.get(k, LEGACY_DEFAULTS.get(k)) for k in RESUME_KEYS}
+    return [f"{k} {old[k]!r} -> {now.get(k)!r}" for k in RESUME_KEYS if old[k] != now.get(k)]
 
 
 def check_resume_settings(folder: Path, stored: dict[str, Any], current: dict[str, Any]) -> None:

@@ -1,5 +1,7 @@
-"""Training the diffusion policy: AdamW, cosine LR with warm-up, EMA of the weights, validation loss,
-atomic periodic checkpoints, resume, a progress bar and metrics.jsonl; one process or several (DDP
+"""Training any policy of `manidp.policies.POLICIES` (the diffusion policy by default, ACT): AdamW,
+cosine LR with warm-up (or the policy's own optimiser preset), EMA of the weights (where the policy's
+users expect one: DP yes, ACT no; `TrainConfig.ema` switches it), validation loss, atomic periodic
+checkpoints, resume, a progress bar and metrics.jsonl; one process or several (DDP
 through `accelerate launch`, e.g. `accelerate launch --multi_gpu --num_processes 2 -m manidp train ...`,
 which runs over gloo on a CPU machine).
 
@@ -9,10 +11,10 @@ a checkpoint takes the same steps as an uninterrupted one and ends with the same
 each of the P processes draws batch_size / P windows and the gradients are averaged, so every rank
 holds the same weights; OUT/ddp.json records a checksum of each rank's weights at the end.
 
-    OUT/checkpoint/   model.safetensors, ema.safetensors, optimizer.pt (tensors only, loaded with
+    OUT/checkpoint/   model.safetensors, ema.safetensors (with EMA), optimizer.pt (tensors only, loaded with
                       weights_only=True), state.json (step, LR schedule, config); saving and crash
                       recovery in `manidp.train.checkpoint`
-    OUT/policy/       the EMA policy (DiffusionPolicy.save_pretrained), written at the end
+    OUT/policy/       the (EMA) policy (save_pretrained), written at the end
     OUT/metrics.jsonl one JSON object per logged step (a non-finite validation loss is null)
 
 A resume continues from the checkpoint with the same settings (others are refused) and cuts
@@ -31,13 +33,13 @@ from typing import Any
 import numpy as np
 import torch
 from accelerate import Accelerator
-from diffusers.optimization import get_cosine_schedule_with_warmup
+from diffusers.optimization import get_scheduler
 from diffusers.training_utils import EMAModel
 from tqdm.auto import tqdm
 
 from manidp.data.dataset import EpisodeWindows, check_widths, episode_files, load_episode, split_episodes
 from manidp.errors import FileFormatError, InvalidInputError, ResumeError
-from manidp.policies.diffusion import DiffusionConfig, DiffusionPolicy
+from manidp.policies.registry import policy_classes
 from manidp.train import checkpoint as ckpt_io
 from manidp.utils.io import prepare_output_dir, write_json_atomic
 
@@ -46,6 +48,7 @@ from manidp.utils.io import prepare_output_dir, write_json_atomic
 class TrainConfig:
     data: Path
     out: Path
+    policy: str = "dp"  # a name in manidp.policies.POLICIES: "dp" or "act"
     preset: str = "cpu"
     steps: int = 2000
     batch_size: int = 128
@@ -54,6 +57,7 @@ class TrainConfig:
     warmup_steps: int = 500
     ema_power: float = 0.75
     ema_max_decay: float = 0.9999
+    ema: bool | None = None  # None: as the policy's users expect (DP on, ACT off)
     val_fraction: float = 0.1
     checkpoint_every: int = 500
     log_every: int = 50
@@ -82,6 +86,7 @@ class TrainConfig:
                 raise InvalidInputError(f"{name} must be a finite number >= 0, got {getattr(self, name)!r}")
         if not 0.0 <= self.ema_max_decay <= 1.0:
             raise InvalidInputError(f"ema_max_decay must lie in [0, 1], got {self.ema_max_decay!r}")
+        policy_classes(self.policy)  # a known policy name
         if self.kind not in ("bam", "brm"):
             raise InvalidInputError(f"kind must be 'bam' or 'brm', got {self.kind!r}")
 
@@ -109,8 +114,8 @@ def _weights_checksum(model: torch.nn.Module) -> torch.Tensor:
 def _save_checkpoint(
     folder: Path,
     net: torch.nn.Module,
-    policy: DiffusionPolicy,
-    ema: EMAModel,
+    policy: torch.nn.Module,
+    ema: EMAModel | None,
     optimizer,
     scheduler,
     step: int,
@@ -121,7 +126,7 @@ def _save_checkpoint(
     state = {
         "step": step,
         "scheduler": scheduler.state_dict(),
-        "ema_optimization_step": int(ema.optimization_step),
+        "ema_optimization_step": int(ema.optimization_step) if ema is not None else None,
         "config": cfg.to_dict(),
         "policy_config": policy.config.to_dict(),
         "normalizers": {k: n.to_dict() for k, n in policy.normalizers.items()},
@@ -129,14 +134,14 @@ def _save_checkpoint(
     ckpt_io.save_checkpoint(
         folder,
         net.state_dict(),
-        {f"p{i}": p for i, p in enumerate(ema.shadow_params)},
+        None if ema is None else {f"p{i}": p for i, p in enumerate(ema.shadow_params)},
         optimizer.state_dict(),
         state,
     )
 
 
 def _load_checkpoint(
-    folder: Path, state: dict[str, Any], policy: DiffusionPolicy, ema: EMAModel, optimizer, scheduler
+    folder: Path, state: dict[str, Any], policy: torch.nn.Module, ema: EMAModel | None, optimizer, scheduler
 ) -> int:
     """Restore the run's weights, EMA, optimizer and schedule from a checkpoint; its step.
     Unreadable or mismatched files raise FileFormatError naming them."""
@@ -145,6 +150,21 @@ def _load_checkpoint(
         policy.model.load_state_dict(weights)
     except RuntimeError as err:
         raise FileFormatError(f"{folder / 'model.safetensors'} does not fit the policy ({err})") from err
+    if (ema is not None) != (folder / "ema.safetensors").exists():
+        raise ResumeError(f"{folder} was written with EMA {'off' if ema is not None else 'on'}; pass the same ema")
+    if ema is not None:
+        _load_ema(folder, state, policy, ema)
+    try:
+        optimizer.load_state_dict(ckpt_io.load_optimizer_state(folder / "optimizer.pt"))
+        scheduler.load_state_dict(state["scheduler"])
+    except (ValueError, KeyError, TypeError) as err:
+        raise FileFormatError(
+            f"{folder}: the optimizer or LR-schedule state does not fit this run ({err})"
+        ) from err
+    return int(state["step"])
+
+
+def _load_ema(folder: Path, state: dict[str, Any], policy: torch.nn.Module, ema: EMAModel) -> None:
     shadow = ckpt_io.load_tensors(folder / "ema.safetensors")
     params = list(policy.model.parameters())
     keys = [f"p{i}" for i in range(len(params))]
@@ -156,14 +176,6 @@ def _load_checkpoint(
         )
     ema.shadow_params = [shadow[k].clone() for k in keys]
     ema.optimization_step = int(state["ema_optimization_step"])
-    try:
-        optimizer.load_state_dict(ckpt_io.load_optimizer_state(folder / "optimizer.pt"))
-        scheduler.load_state_dict(state["scheduler"])
-    except (ValueError, KeyError, TypeError) as err:
-        raise FileFormatError(
-            f"{folder}: the optimizer or LR-schedule state does not fit this run ({err})"
-        ) from err
-    return int(state["step"])
 
 
 def _prepare_out(cfg: TrainConfig, resume: bool, overwrite: bool, main: bool) -> dict[str, Any] | None:
@@ -184,6 +196,8 @@ def _prepare_out(cfg: TrainConfig, resume: bool, overwrite: bool, main: bool) ->
             raise FileFormatError(f"nothing to resume: {what} in {ckpt} (start without --resume)")
         state = ckpt_io.read_state(found[0])
         stored = state["config"]
+        if stored.get("policy", "dp") != cfg.policy:
+            raise ResumeError(f"{ckpt} was written for policy {stored.get('policy', 'dp')!r}, not {cfg.policy!r}")
         if stored.get("data") != str(cfg.data) or stored.get("seed") != cfg.seed:
             raise ResumeError(
                 f"{ckpt} was written for data {stored.get('data')!r} / seed "
@@ -208,7 +222,7 @@ def _prepare_out(cfg: TrainConfig, resume: bool, overwrite: bool, main: bool) ->
     return None
 
 
-def _datasets(cfg: TrainConfig, policy_cfg: DiffusionConfig) -> tuple[EpisodeWindows, EpisodeWindows | None]:
+def _datasets(cfg: TrainConfig, policy_cfg: Any) -> tuple[EpisodeWindows, EpisodeWindows | None]:
     """Training and validation windows; every episode (validation ones too) is checked when read
     (finite, bounded, SPD BMEs) and for the widths of the first one and the policy's actions."""
     train_files, val_files = split_episodes(episode_files(cfg.data), cfg.val_fraction, cfg.seed)
@@ -217,26 +231,24 @@ def _datasets(cfg: TrainConfig, policy_cfg: DiffusionConfig) -> tuple[EpisodeWin
     ]
     train_eps, val_eps = load(train_files), load(val_files)
     check_widths(train_eps + val_eps, policy_cfg.action_dim)
-    kw = dict(
-        horizon=policy_cfg.horizon,
-        n_obs_steps=policy_cfg.n_obs_steps,
-        n_action_steps=policy_cfg.n_action_steps,
-    )
+    kw = policy_cfg.window_kwargs()
     return EpisodeWindows(train_eps, **kw), (EpisodeWindows(val_eps, **kw) if val_eps else None)
 
 
-def _policy_config(cfg: TrainConfig, **fields: Any) -> DiffusionConfig:
+def _policy_config(cfg: TrainConfig, **fields: Any) -> Any:
+    config_cls, _ = policy_classes(cfg.policy)
     try:
-        return DiffusionConfig.preset(cfg.preset, **{**fields, **cfg.policy_overrides})
+        return config_cls.preset(cfg.preset, **{**fields, **cfg.policy_overrides})
     except (TypeError, ValueError) as err:
         raise InvalidInputError(
             f"policy settings {cfg.policy_overrides} / preset {cfg.preset!r}: {err}"
         ) from err
 
 
-def _stored_policy_config(ckpt: Path, state: dict[str, Any]) -> DiffusionConfig:
+def _stored_policy_config(ckpt: Path, state: dict[str, Any], policy: str) -> Any:
+    config_cls, _ = policy_classes(policy)
     try:
-        return DiffusionConfig.from_dict(state["policy_config"])
+        return config_cls.from_dict(state["policy_config"])
     except (TypeError, ValueError) as err:
         raise FileFormatError(f"{ckpt / 'state.json'}: bad policy_config ({err})") from err
 
@@ -253,8 +265,8 @@ def train(
     progress: bool = True,
     accelerator: Accelerator | None = None,
     overwrite: bool = False,
-) -> DiffusionPolicy:
-    """Train (or resume) and return the EMA policy, also saved in OUT/policy (by the main process).
+) -> torch.nn.Module:
+    """Train (or resume) and return the (EMA) policy, also saved in OUT/policy (by the main process).
     `overwrite` lets a new run replace the checkpoint and metrics an earlier run left in OUT."""
     cfg.check()
     accelerator = accelerator or make_accelerator()
@@ -273,21 +285,28 @@ def train(
     train_set, val_set = _datasets(cfg, probe)
     obs_dims = {k: int(train_set.features[0][k].shape[-1]) for k in ("qpos", "bme_log", "object_state")}
     policy_cfg = _policy_config(cfg, obs_dims=obs_dims)
-    if state is not None and _stored_policy_config(ckpt, state) != policy_cfg:
+    if state is not None and _stored_policy_config(ckpt, state, cfg.policy) != policy_cfg:
         raise FileFormatError(
             f"{ckpt} was written with another policy config; start a new run or pass the same one"
         )
-    policy = DiffusionPolicy(policy_cfg, DiffusionPolicy.fit_normalizers(train_set))
-    optimizer = torch.optim.AdamW(policy.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    scheduler = get_cosine_schedule_with_warmup(optimizer, min(cfg.warmup_steps, cfg.steps // 10), cfg.steps)
-    ema = EMAModel(
-        policy.model.parameters(), power=cfg.ema_power, decay=cfg.ema_max_decay, use_ema_warmup=True
+    _, policy_cls = policy_classes(cfg.policy)
+    policy = policy_cls(policy_cfg, policy_cls.fit_normalizers(train_set))
+    opt = {"lr": cfg.lr, "weight_decay": cfg.weight_decay, "schedule": "cosine", **policy_cfg.training_preset()}
+    optimizer = torch.optim.AdamW(policy.model.parameters(), lr=opt["lr"], weight_decay=opt["weight_decay"])
+    warmup = min(cfg.warmup_steps, cfg.steps // 10)
+    scheduler = get_scheduler(opt["schedule"], optimizer, num_warmup_steps=warmup, num_training_steps=cfg.steps)
+    use_ema = policy_cfg.uses_ema if cfg.ema is None else cfg.ema
+    ema = (
+        EMAModel(policy.model.parameters(), power=cfg.ema_power, decay=cfg.ema_max_decay, use_ema_warmup=True)
+        if use_ema
+        else None
     )
     start = 0
     if state is not None:
         start = _load_checkpoint(ckpt, state, policy, ema, optimizer, scheduler)
     net = policy.model.to(accelerator.device)
-    ema.to(accelerator.device)
+    if ema is not None:
+        ema.to(accelerator.device)
     # the LR scheduler stays unwrapped: one step per optimisation step whatever the process count
     policy.model, optimizer = accelerator.prepare(net, optimizer)
     device = accelerator.device
@@ -310,7 +329,8 @@ def train(
             accelerator.backward(loss)
             optimizer.step()
             scheduler.step()
-            ema.step(net.parameters())
+            if ema is not None:
+                ema.step(net.parameters())
             bar.set_postfix(loss=f"{loss.item():.4f}")
             done = step + 1
             if done % cfg.log_every == 0 or done == cfg.steps:
@@ -340,7 +360,8 @@ def train(
                 out / "ddp.json",
                 {"world_size": world, "weights_checksum_per_rank": sums, "identical": len(set(sums)) == 1},
             )
-    ema.copy_to(net.parameters())
+    if ema is not None:
+        ema.copy_to(net.parameters())
     policy.to("cpu")
     if main:
         policy.save_pretrained(out / "policy")
