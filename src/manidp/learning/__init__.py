@@ -1,9 +1,11 @@
-"""Learning of manipulability profiles: SPD-GMM / time-driven SPD-GMR and the flat GMM-GMR baseline."""
+"""Learning of manipulability profiles: SPD-GMM / time-driven SPD-GMR and the flat GMM-GMR baseline;
+`VectorGMM`, the flat time-driven GMM/GMR of any vector (joint trajectories), with BIC selection."""
 
 from manidp.learning.euclidean_gmm import EuclideanGMM
 from manidp.learning.spd_gmm import SPDGMM
+from manidp.learning.vector_gmm import VectorGMM, select_by_bic
 
-__all__ = ["SPDGMM", "EuclideanGMM", "load_profile_model"]
+__all__ = ["SPDGMM", "EuclideanGMM", "VectorGMM", "load_profile_model", "select_by_bic"]
 
 
 def load_profile_model(path: str) -> SPDGMM | EuclideanGMM:

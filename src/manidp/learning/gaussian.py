@@ -15,10 +15,13 @@ from manidp.utils.tensor import as_float64, check_finite
 def log_gaussian(u: torch.Tensor, cov: torch.Tensor) -> torch.Tensor:
     """log N(u | 0, cov) for u (..., K, D) and cov (K, D, D) -> (..., K)."""
     chol = torch.linalg.cholesky(cov)
-    z = torch.linalg.solve_triangular(chol, u.unsqueeze(-1), upper=False).squeeze(-1)
+    k, d = u.shape[-2:]
+    # one triangular solve per component with all samples as right-hand sides (K, D, M): the
+    # same arithmetic as per-sample solves, without broadcasting the factor over the samples
+    rhs = u.reshape(-1, k, d).permute(1, 2, 0)
+    maha = torch.linalg.solve_triangular(chol, rhs, upper=False).square().sum(1).mT.reshape(u.shape[:-1])
     half_logdet = torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1)
-    d = u.shape[-1]
-    return -0.5 * z.square().sum(-1) - half_logdet - 0.5 * d * math.log(2 * math.pi)
+    return -0.5 * maha - half_logdet - 0.5 * d * math.log(2 * math.pi)
 
 
 def time_responsibilities(
@@ -54,6 +57,23 @@ def check_samples(t: Any, x: Any, *, spd: bool) -> tuple[torch.Tensor, torch.Ten
             f"t and X must have the same length N, got {t.shape[0]} time stamps and {x.shape[0]} matrices"
         )
     return t, x
+
+
+def check_vector_samples(t: Any, y: Any) -> tuple[torch.Tensor, torch.Tensor]:
+    """Validate samples (t (N,), Y (N, m)); return them as float64 tensors."""
+    t = as_float64(t, "t")
+    if t.ndim != 1:
+        raise ShapeError(f"t must be a 1-D array of N time stamps, got shape {tuple(t.shape)}")
+    check_finite(t, "t")
+    y = as_float64(y, "Y")
+    if y.ndim != 2 or y.shape[-1] < 1:
+        raise ShapeError(f"Y must have shape (N, m) with m >= 1, got {tuple(y.shape)}")
+    check_finite(y, "Y")
+    if y.shape[0] != t.shape[0]:
+        raise ShapeError(
+            f"t and Y must have the same length N, got {t.shape[0]} time stamps and {y.shape[0]} vectors"
+        )
+    return t, y
 
 
 def check_fit_inputs(t: Any, x: Any, n_components: int, *, spd: bool) -> tuple[torch.Tensor, torch.Tensor]:

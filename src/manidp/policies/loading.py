@@ -8,6 +8,7 @@ from typing import Any
 from manidp.errors import FileFormatError
 from manidp.learning.spd_gmm import SPDGMM
 from manidp.policies.diffusion.policy import DiffusionPolicy, read_policy_metadata
+from manidp.policies.gmr.policy import GMRPolicy
 from manidp.policies.guidance import GuidanceConfig
 from manidp.policies.manidp.policy import ManiDPPolicy
 
@@ -18,18 +19,25 @@ def load_policy(
     profile: str | Path | None = None,
     robot: str | None = None,
     **guidance_changes: Any,
-) -> DiffusionPolicy:
+) -> DiffusionPolicy | GMRPolicy:
     """The policy saved in `folder`.
 
     guidance: None keeps the folder's setting; "on" / "off" switch it (a ManiDP folder sampled
     with "off" is exactly DP). A DP folder with guidance "on" becomes ManiDP with `profile` (an
     SPDGMM JSON; its metadata supplies robot and kind unless given). `guidance_changes` override
-    GuidanceConfig fields (scale, variant, clip, clip_value).
+    GuidanceConfig fields (scale, variant, clip, clip_value). A GMR folder takes no guidance; a
+    `profile` given with it is attached for the evaluation's BME metrics.
     """
     if guidance not in (None, "on", "off"):
         raise ValueError(f"guidance must be 'on', 'off' or None, got {guidance!r}")
     meta = read_policy_metadata(folder)
     kind = meta.get("type")
+    if kind == GMRPolicy.policy_type:
+        if guidance == "on" or guidance_changes:
+            raise ValueError(f"{folder} is a GMM-GMR policy: it has no guidance to switch on or tune")
+        policy = GMRPolicy.from_pretrained(folder)
+        policy.profile = SPDGMM.load(profile) if profile is not None else None
+        return policy
     if kind == ManiDPPolicy.policy_type:
         policy = ManiDPPolicy.from_pretrained(folder)
         if profile is not None:
