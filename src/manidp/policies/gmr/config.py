@@ -15,7 +15,8 @@ OBJECT_OFFSETS = ("none", "ik")
 class GMRConfig:
     """GMM over [t, q] (t in seconds = control step / fps, q the commanded joint targets).
 
-    n_components: K, or None to pick K by BIC over `candidates`. reg / max_iter / tol: EM's
+    n_components: K (default 5, the paper's), or None to pick K by BIC over `candidates` (on
+    these tasks BIC keeps falling up to the largest K tried: see `fit_gmr_policy`). reg / max_iter / tol: EM's
     relative covariance regulariser, iteration cap and stopping tolerance (on the mean per-sample
     log-likelihood). horizon: steps returned by `predict_action_chunk`. gripper_indices: action
     entries clipped to [0, 1]. object_offset: "none" plays q(t) as regressed; "ik" shifts both
@@ -24,8 +25,8 @@ class GMRConfig:
     the evaluation, which sets up observations from a policy's config.
     """
 
-    n_components: int | None = None
-    candidates: tuple[int, ...] = tuple(range(1, 13))
+    n_components: int | None = 5
+    candidates: tuple[int, ...] = tuple(range(1, 11))
     reg: float = 1e-4
     max_iter: int = 200
     tol: float = 1e-5

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -93,23 +93,24 @@ def load_demonstrations(
 
 def fit_gmr_policy(
     data: str | Path | Sequence[EpisodeSource],
-    n_components: int | None = None,
+    n_components: int | None = 5,
     *,
-    config: GMRConfig | None = None,
     out: str | Path | None = None,
     **changes: Any,
 ) -> GMRPolicy:
     """Fit the GMM-GMR policy to demonstrations (a folder of HDF5 episodes, or a list of paths,
     `Episode`s or action arrays (T, action_dim)).
 
-    n_components: K, or None for the config's (None there: BIC over `config.candidates`).
-    `changes` override GMRConfig fields (e.g. object_offset="ik", candidates=range(1, 9)).
+    n_components: K (default 5, the paper's), or None to choose K by BIC over `candidates`
+    (default 1..10). On the box lifting and plate wiping demonstrations BIC falls monotonically up
+    to the largest K tried: 100 x 80 samples of nearly deterministic, strongly autocorrelated
+    trajectories reward every extra component, so BIC measures how finely the curve can be
+    followed rather than a number of clusters; hence the fixed default. `changes` override the
+    other GMRConfig fields (e.g. object_offset="ik", candidates=range(1, 9)).
     With `out`, writes out/policy (save_pretrained) and out/fit_summary.json (K, the BIC table,
     log-likelihood, timings). The returned policy's `fit_info` holds the same record.
     """
-    config = replace(config or GMRConfig(), **changes)
-    if n_components is not None:
-        config = replace(config, n_components=n_components)
+    config = GMRConfig(**{**changes, "n_components": n_components})
     start = time.perf_counter()
     demos = load_demonstrations(data, config.action_dim)
     loaded = time.perf_counter()

@@ -175,7 +175,7 @@ class GMRPolicy:
                 raise InvalidInputError("object_offset 'ik' needs obs/object_state in the batch")
             states = np.asarray(torch.as_tensor(obs["obs/object_state"]).double())[:, 0]
             chunk = np.stack([self.actions(steps, self.object_offset(s)) for s in states])
-        return torch.as_tensor(np.ascontiguousarray(chunk), dtype=torch.float32)
+        return torch.tensor(np.array(chunk), dtype=torch.float32)
 
     def compute_loss(self, batch: dict[str, Any]) -> torch.Tensor:
         """Negative mean log-likelihood of a batch's (time, action) pairs under the GMM (a scalar):
