@@ -4,7 +4,7 @@ Time is the control step since `reset()` times 1 / fps (0.1 s at 10 Hz), clamped
 of the demonstrations (before their start and after their end the policy holds the end points).
 Observations are read only with `object_offset="ik"`, and only the first one of an episode: the
 object's position offset from the demonstrations' mean start position moves both end-effector
-trajectories (FK of q(t), shifted, solved back by damped least-squares IK, orientations kept).
+trajectories (FK of q(t), shifted, solved back by position-only damped least-squares IK).
 Gripper entries are clipped to [0, 1].
 
 Folder format (as the other policies): config.json {type, config, normalizers: {} (GMR works in
@@ -83,8 +83,11 @@ class GMRPolicy:
         return self._arm
 
     def shift_end_effectors(self, q: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
-        """Joint targets (M, 14) whose end-effectors are moved by `offset` (M, 3) or (3,) [m, world],
-        orientations kept: FK, shift, damped least-squares IK started from q."""
+        """Joint targets (M, 14) whose end-effectors are moved by `offset` (M, 3) or (3,) [m, world]:
+        FK, shift, position-only damped least-squares IK started from q, i.e. the smallest joint
+        change that moves each hand by the offset (the orientation turns a few degrees for 2 cm).
+        Solving for the full pose instead flips the wrist rotation by about pi / 2 wherever the
+        wrist angle crosses zero (a wrist singularity, which these trajectories pass)."""
         from manidp.robot.ik import solve_ik
 
         arm = self._robot()
@@ -98,7 +101,7 @@ class GMRPolicy:
         poses = arm.fk(q)
         for side, pose in enumerate(poses):
             cols = slice(side * (n + 1), side * (n + 1) + n)
-            out[:, cols], _ = solve_ik(arm, side, pose[:, :3, 3] + offset, pose[:, :3, :3], q[:, cols])
+            out[:, cols], _ = solve_ik(arm, side, pose[:, :3, 3] + offset, None, q[:, cols])
         return out
 
     def actions(self, steps: Any, offset: Any | None = None) -> np.ndarray:
