@@ -122,8 +122,10 @@ def test_object_offset_moves_both_end_effectors_through_ik(episodes, tmp_path):
     arm = DualArm.aloha()
     for pm, pp in zip(arm.fk(torch.from_numpy(moved)), arm.fk(torch.from_numpy(plain)), strict=True):
         assert torch.allclose(pm[:, :3, 3] - pp[:, :3, 3], torch.from_numpy(shift).expand(30, 3), atol=1e-4)
+        # pitch and roll kept: the gripper's x axis keeps its height, its z axis turns about world z only
+        assert torch.allclose(pm[:, 2, :3], pp[:, 2, :3], atol=1e-4)
         turn = rotation_error(pm[:, :3, :3], pp[:, :3, :3]).norm(dim=-1)
-        assert float(turn.max()) < np.radians(8.0)  # the smallest joint change: orientations turn a little
+        assert float(turn.max()) < np.radians(5.0)  # the yaw follows the hand's new azimuth
     assert np.abs(moved - plain).max() < 0.2  # no wrist flip
     # the offset is the first observation's: a later object motion does not move the hands
     policy.reset()

@@ -21,7 +21,7 @@ class GMRConfig:
     log-likelihood). horizon: steps returned by `predict_action_chunk`. gripper_indices: action
     entries clipped to [0, 1]. object_offset: "none" plays q(t) as regressed; "ik" shifts both
     end-effectors by the object's first-observation offset from the demonstrations' mean start
-    position, through (position-only) IK of `robot`. cameras / image_size: GMR reads no images; they say so to
+    position, through the IK of `robot`. cameras / image_size: GMR reads no images; they say so to
     the evaluation, which sets up observations from a policy's config.
     """
 

@@ -4,7 +4,8 @@ Time is the control step since `reset()` times 1 / fps (0.1 s at 10 Hz), clamped
 of the demonstrations (before their start and after their end the policy holds the end points).
 Observations are read only with `object_offset="ik"`, and only the first one of an episode: the
 object's position offset from the demonstrations' mean start position moves both end-effector
-trajectories (FK of q(t), shifted, solved back by position-only damped least-squares IK).
+trajectories (FK of q(t), shifted, yaw turned toward the new position as the experts do, solved
+back by damped least-squares IK).
 Gripper entries are clipped to [0, 1].
 
 Folder format (as the other policies): config.json {type, config, normalizers: {} (GMR works in
@@ -83,11 +84,12 @@ class GMRPolicy:
         return self._arm
 
     def shift_end_effectors(self, q: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
-        """Joint targets (M, 14) whose end-effectors are moved by `offset` (M, 3) or (3,) [m, world]:
-        FK, shift, position-only damped least-squares IK started from q, i.e. the smallest joint
-        change that moves each hand by the offset (the orientation turns a few degrees for 2 cm).
-        Solving for the full pose instead flips the wrist rotation by about pi / 2 wherever the
-        wrist angle crosses zero (a wrist singularity, which these trajectories pass)."""
+        """Joint targets (M, 14) whose end-effectors are moved by `offset` (M, 3) or (3,) [m, world],
+        as the experts place a hand: each gripper's yaw follows the azimuth of its new position seen
+        from the arm's first joint, its pitch and roll are kept; solved by damped least-squares IK
+        started from q (joint changes of about 0.1 rad for 2 cm). Keeping the whole orientation
+        instead flips the wrist rotation by about pi / 2 where the wrist angle crosses zero (a wrist
+        singularity these trajectories pass); position-only IK tilts the pads by up to 5 degrees."""
         from manidp.robot.ik import solve_ik
 
         arm = self._robot()
@@ -98,10 +100,16 @@ class GMRPolicy:
             )
         offset = torch.as_tensor(offset, dtype=torch.float64).expand(q.shape[0], 3)
         out = q.clone()
-        poses = arm.fk(q)
-        for side, pose in enumerate(poses):
+        for side, pose in enumerate(arm.fk(q)):
+            base = (arm.chain.base[side] @ arm.chain.fixed[side, 0])[:3, 3]
+            before = pose[:, :3, 3] - base
+            after = before + offset
+            turn = torch.atan2(after[:, 1], after[:, 0]) - torch.atan2(before[:, 1], before[:, 0])
+            c, s = torch.cos(turn), torch.sin(turn)
+            rz = torch.zeros(q.shape[0], 3, 3, dtype=torch.float64)
+            rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = c, -s, s, c, 1.0
             cols = slice(side * (n + 1), side * (n + 1) + n)
-            out[:, cols], _ = solve_ik(arm, side, pose[:, :3, 3] + offset, None, q[:, cols])
+            out[:, cols], _ = solve_ik(arm, side, pose[:, :3, 3] + offset, rz @ pose[:, :3, :3], q[:, cols])
         return out
 
     def actions(self, steps: Any, offset: Any | None = None) -> np.ndarray:
