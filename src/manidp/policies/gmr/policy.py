@@ -140,6 +140,7 @@ class GMRPolicy:
         """Restart time at 0 and forget the episode's object offset (call at every episode start)."""
         self._step = 0
         self._offset: np.ndarray | None = None
+        self._plan: np.ndarray | None = None  # (steps, action_dim), from the episode's first step
 
     def _episode_offset(self, obs: dict[str, Any] | None) -> np.ndarray | None:
         if self.config.object_offset != "ik":
@@ -154,8 +155,13 @@ class GMRPolicy:
         self, obs: dict[str, Any] | None = None, generator: torch.Generator | None = None
     ) -> np.ndarray:
         """The action (action_dim,) of the current control step; advances time by one step.
-        `generator` is unused (GMR is deterministic)."""
-        action = self.actions([self._step], self._episode_offset(obs))[0]
+        `generator` is unused (GMR is deterministic). The episode's whole trajectory is computed at
+        its first step (one batched IK with object_offset "ik"); past the demonstrations' last time
+        the last target is held."""
+        if self._plan is None:
+            last = round(self.time_range[1] * self.config.fps)
+            self._plan = self.actions(np.arange(last + 1), self._episode_offset(obs))
+        action = self._plan[min(self._step, len(self._plan) - 1)]
         self._step += 1
         return action.astype(np.float64)
 
