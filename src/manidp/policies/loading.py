@@ -9,6 +9,7 @@ from manidp.errors import FileFormatError, InvalidInputError, ManidpError
 from manidp.learning.spd_gmm import SPDGMM
 from manidp.policies.act.policy import ACTPolicy
 from manidp.policies.diffusion.policy import DiffusionPolicy, read_policy_metadata
+from manidp.policies.gmr.policy import GMRPolicy
 from manidp.policies.guidance import GuidanceConfig
 from manidp.policies.manidp.policy import ManiDPPolicy
 
@@ -19,13 +20,14 @@ def load_policy(
     profile: str | Path | None = None,
     robot: str | None = None,
     **guidance_changes: Any,
-) -> DiffusionPolicy | ACTPolicy:
+) -> DiffusionPolicy | ACTPolicy | GMRPolicy:
     """The policy saved in `folder`.
 
     guidance: None keeps the folder's setting; "on" / "off" switch it (a ManiDP folder sampled
     with "off" is exactly DP). A DP folder with guidance "on" becomes ManiDP with `profile` (an
     SPDGMM JSON; its metadata supplies robot and kind unless given). `guidance_changes` override
-    GuidanceConfig fields (scale, variant, clip, clip_value).
+    GuidanceConfig fields (scale, variant, clip, clip_value). A GMR folder takes no guidance; a
+    `profile` given with it is attached for the evaluation's BME metrics.
     """
     if guidance not in (None, "on", "off"):
         raise InvalidInputError(f"guidance must be 'on', 'off' or None, got {guidance!r}")
@@ -33,8 +35,16 @@ def load_policy(
     kind = meta.get("type")
     if kind == ACTPolicy.policy_type:
         if guidance == "on" or profile is not None or guidance_changes:
-            raise ValueError(f"{folder} is an ACT folder: manipulability guidance applies to DP folders only")
+            raise InvalidInputError(
+                f"{folder} is an ACT folder: manipulability guidance applies to DP folders only"
+            )
         return ACTPolicy.from_pretrained(folder)
+    if kind == GMRPolicy.policy_type:
+        if guidance == "on" or guidance_changes:
+            raise InvalidInputError(f"{folder} is a GMM-GMR policy: it has no guidance to switch on or tune")
+        policy = GMRPolicy.from_pretrained(folder)
+        policy.profile = SPDGMM.load(profile) if profile is not None else None
+        return policy
     if kind == ManiDPPolicy.policy_type:
         if profile is not None:
             raise InvalidInputError(
