@@ -1,5 +1,18 @@
 """The 1-D temporal conditional UNet of Chi et al.: convolutions over the action horizon, FiLM
-conditioning (per-channel scale and bias) from the diffusion-step embedding and observation features."""
+conditioning (per-channel scale and bias) from the diffusion-step embedding and observation features.
+
+Tensors inside the network are channels-first (B, C, T). Two of torch's CPU kernels are slow at
+this network's sizes; each is replaced here by an exact re-composition of faster kernels (the same
+maths, parameters and state_dict names; old against new in `benchmarks/unet_speed.py`):
+- `mish`: torch's fused Mish kernel costs about 20x an `exp` per element on CPU; the composition
+  `x * tanh(softplus(x))` is about 2x faster forward + backward;
+- `GroupNorm1d`: at the bottom level (horizon 4 or less) the backward of `group_norm` is about 2x
+  slower than needed; there, while gradients are recorded on CPU, the statistics are taken over a
+  flat (B, groups, C / groups * T) view and the per-channel affine map is applied afterwards.
+The Mish in front of every block's FiLM layer acts on the same condition, so it is computed once.
+The convolutions (about 70% of a training step) are oneDNN's and unchanged: an im2col matrix
+multiply was measured too and was not faster at these sizes.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +20,45 @@ import itertools
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
+
+# horizon length at or below which `GroupNorm1d` takes its flat path while training on CPU
+SHORT_HORIZON = 4
+
+
+def _short_training_path(x: torch.Tensor) -> bool:
+    return (
+        x.device.type == "cpu" and x.dim() == 3 and x.shape[-1] <= SHORT_HORIZON and torch.is_grad_enabled()
+    )
+
+
+def mish(x: torch.Tensor) -> torch.Tensor:
+    """Mish, x tanh(softplus(x)), elementwise; on CPU composed of vectorised kernels."""
+    if x.device.type != "cpu":
+        return F.mish(x)
+    return x * torch.tanh(F.softplus(x))
+
+
+class Mish(nn.Module):
+    """`mish` as a module (no parameters)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return mish(x)
+
+
+class GroupNorm1d(nn.GroupNorm):
+    """GroupNorm over (B, C, T), the parameters of `nn.GroupNorm`; short horizons take the flat path
+    while gradients are recorded on CPU (the same values, a faster backward)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not (self.affine and _short_training_path(x)):
+            return super().forward(x)
+        b, c, t = x.shape
+        normed = F.group_norm(
+            x.reshape(b, self.num_groups, (c // self.num_groups) * t), self.num_groups, eps=self.eps
+        )
+        return torch.addcmul(self.bias[:, None], normed.reshape(b, c, t), self.weight[:, None])
 
 
 class SinusoidalStepEmbedding(nn.Module):
@@ -30,7 +81,7 @@ class ConvBlock(nn.Module):
     def __init__(self, c_in: int, c_out: int, kernel: int, groups: int) -> None:
         super().__init__()
         self.block = nn.Sequential(
-            nn.Conv1d(c_in, c_out, kernel, padding=kernel // 2), nn.GroupNorm(groups, c_out), nn.Mish()
+            nn.Conv1d(c_in, c_out, kernel, padding=kernel // 2), GroupNorm1d(groups, c_out), Mish()
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -44,12 +95,17 @@ class FiLMResidualBlock(nn.Module):
         super().__init__()
         self.conv1 = ConvBlock(c_in, c_out, kernel, groups)
         self.conv2 = ConvBlock(c_out, c_out, kernel, groups)
-        self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * c_out))
+        self.film = nn.Sequential(Mish(), nn.Linear(cond_dim, 2 * c_out))
         self.skip = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        scale, bias = self.film(cond).unsqueeze(-1).chunk(2, dim=1)
-        h = self.conv1(x) * scale + bias
+        """x (B, c_in, T), cond (B, cond_dim) -> (B, c_out, T)."""
+        return self.modulated(x, self.film(cond))
+
+    def modulated(self, x: torch.Tensor, film: torch.Tensor) -> torch.Tensor:
+        """x (B, c_in, T) and this block's FiLM output (B, 2 c_out): scales then biases."""
+        scale, bias = film.unsqueeze(-1).chunk(2, dim=1)
+        h = torch.addcmul(bias, self.conv1(x), scale)
         return self.conv2(h) + self.skip(x)
 
 
@@ -70,7 +126,7 @@ class ConditionalUnet1D(nn.Module):
         self.step_embed = nn.Sequential(
             SinusoidalStepEmbedding(step_embed_dim),
             nn.Linear(step_embed_dim, 4 * step_embed_dim),
-            nn.Mish(),
+            Mish(),
             nn.Linear(4 * step_embed_dim, step_embed_dim),
         )
         c = step_embed_dim + cond_dim
@@ -110,14 +166,19 @@ class ConditionalUnet1D(nn.Module):
     def forward(self, x: torch.Tensor, timesteps: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         h = x.transpose(1, 2)  # (B, C, T)
         c = torch.cat([self.step_embed(timesteps.expand(x.shape[0])), cond], dim=-1)
+        act = mish(c)  # the first layer of every block's FiLM, on the same input: once for all
+
+        def block(blk: FiLMResidualBlock, h: torch.Tensor) -> torch.Tensor:
+            return blk.modulated(h, blk.film[1](act))
+
         skips = []
         for block1, block2, down in self.down:
-            h = block2(block1(h, c), c)
+            h = block(block2, block(block1, h))
             skips.append(h)
             h = down(h)
-        for block in self.mid:
-            h = block(h, c)
+        for blk in self.mid:
+            h = block(blk, h)
         for block1, block2, up in self.up:
             h = torch.cat([h, skips.pop()], dim=1)
-            h = up(block2(block1(h, c), c))
+            h = up(block(block2, block(block1, h)))
         return self.final(h).transpose(1, 2)
