@@ -36,6 +36,8 @@ bench: venv
 	$(PY) benchmarks/manipulability.py
 	$(PY) benchmarks/guidance_latency.py
 	$(PY) benchmarks/sim_speed.py
+	$(PY) benchmarks/unet_speed.py
+	$(PY) benchmarks/policy_speed.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache
