@@ -175,7 +175,9 @@ def train(
             f"{ckpt} was written with another policy config; start a new run or pass the same one"
         )
     policy = DiffusionPolicy(policy_cfg, DiffusionPolicy.fit_normalizers(train_set))
-    optimizer = torch.optim.AdamW(policy.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    optimizer = torch.optim.AdamW(
+        policy.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True
+    )
     scheduler = get_cosine_schedule_with_warmup(optimizer, min(cfg.warmup_steps, cfg.steps // 10), cfg.steps)
     ema = EMAModel(
         policy.model.parameters(), power=cfg.ema_power, decay=cfg.ema_max_decay, use_ema_warmup=True
