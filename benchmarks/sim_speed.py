@@ -1,8 +1,11 @@
-"""Environment steps per second, without and with one 240x320 camera, beside gym-aloha's own.
+"""Environment steps per second of every task in `manidp.sim.TASKS`, without and with one 240x320
+camera, beside gym-aloha's own.
 
-    python benchmarks/sim_speed.py [--steps 50] [--json]
+    python benchmarks/sim_speed.py [--steps 50] [--tasks box_lifting ...] [--json]
 
-One manidp step is 0.1 s of simulated time (50 physics steps of 0.002 s); gym-aloha's
+Each task is stepped with its compatible expert from seed 0 (contacts and grasps as in use), so
+`real_time_factor` (simulated / wall-clock time) is what demonstration recording sees. One manidp
+step is 0.1 s of simulated time (50 physics steps of 0.002 s); gym-aloha's
 AlohaInsertion-v0 steps at 50 Hz (10 physics steps of 0.002 s), so physics steps per second are
 printed too. CPU wall-clock figures on this machine; rendering through EGL offscreen.
 """
@@ -31,17 +34,29 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--tasks", nargs="+", default=sorted(sim.TASKS), help="default: every task")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     report: dict[str, float | str] = {}
-    for name, cameras in (("manidp_no_camera", ()), ("manidp_one_camera", ("top",))):
-        env = sim.make("box_lifting", cameras=cameras)
-        env.reset(seed=0)
-        home = env.arm.home.numpy()
-        sps = rate(lambda env=env, home=home: env.step(home), args.steps)
-        report[f"{name}_steps_per_s"] = sps
-        report[f"{name}_physics_steps_per_s"] = sps * 50
-        env.close()
+    for task in args.tasks:
+        for name, cameras in (("no_camera", ()), ("one_camera", ("top",))):
+            env = sim.make(task, cameras=cameras)
+            obs, _ = env.reset(seed=0)
+            expert = sim.make_expert(task, posture="compatible", seed=0)
+            state = {"obs": obs, "left": env.task.info.episode_steps}
+
+            def step(env=env, expert=expert, state=state) -> None:
+                if state["left"] == 0:  # a new episode when one ends
+                    state["obs"], _ = env.reset(seed=0)
+                    expert.reset()
+                    state["left"] = env.task.info.episode_steps
+                state["obs"] = env.step(expert(state["obs"]))[0]
+                state["left"] -= 1
+
+            sps = rate(step, args.steps)
+            report[f"{task}_{name}_steps_per_s"] = sps
+            report[f"{task}_{name}_real_time_factor"] = sps * 0.1
+            env.close()
     import gym_aloha  # noqa: F401
     import gymnasium as gym
 

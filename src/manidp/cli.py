@@ -189,22 +189,63 @@ def _cmd_demos(args: argparse.Namespace) -> int:
 
 def _cmd_validate_task(args: argparse.Namespace) -> int:
     from manidp.sim.validate import ValidationConfig, validate_task
+    from manidp.utils.io import write_json_atomic
 
-    result = validate_task(
-        ValidationConfig(task=args.task, episodes=args.episodes, replays=args.replays), progress=not args.json
+    cfg = ValidationConfig(
+        task=args.task,
+        episodes=args.episodes,
+        replays=args.replays,
+        mechanism=args.mechanism,
+        sweep_seeds=args.sweep_seeds,
+        workers=args.workers,
     )
+    start = time.perf_counter()
+    result = validate_task(cfg, progress=not args.json)
+    result["seconds"] = round(time.perf_counter() - start, 1)
     if args.video:
         _validation_videos(args.task, args.video)
         result["videos"] = str(args.video)
+    if args.out is not None:
+        if "posture_sweep" in result:
+            from manidp.viz.sweep import plot_posture_sweep
+
+            picture = args.out.with_name(f"{args.out.stem}_posture_sweep.png")
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            result["posture_sweep"]["picture"] = str(
+                plot_posture_sweep(result["posture_sweep"], picture, args.task)
+            )
+        write_json_atomic(args.out, result)
     if args.json:
         print(json.dumps(result))
-    else:
-        print(f"{args.task}: success over {args.episodes} seeded episodes")
-        for key in ("compatible", "incompatible", "idle"):
-            print(f"  {key:12s} {result[key]:.2f}   mean TCI {result['tci'][key]:.3f}")
+        return 0
+    print(f"{args.task}: success over {args.episodes} seeded episodes ({result['seconds']} s)")
+    for key in ("compatible", "incompatible", "idle", "random_walk"):
+        print(f"  {key:12s} {result[key]:.2f}   mean TCI {result['tci'][key]:.3f}")
+    print(
+        f"  replay       {result['replay']:.2f}   (recorded {result['replay_recorded']:.2f}, "
+        f"agreement {result['replay_agreement']:.2f})"
+    )
+    if "posture_sweep" in result:
+        sweep, rescue, demand = result["posture_sweep"], result["capacity_rescue"], result["demand"]
+        print(f"  posture sweep ({sweep['seeds']} seeds per bin): s, success, mean TCI")
+        for s, rate, tci in zip(sweep["postures"], sweep["success"], sweep["tci"], strict=True):
+            print(f"    {s:.1f}  {rate:.2f}  {tci:.3f}")
         print(
-            f"  replay       {result['replay']:.2f}   (recorded {result['replay_recorded']:.2f}, "
-            f"agreement {result['replay_agreement']:.2f})"
+            f"  capacity rescue ({rescue['limit']} limit x{rescue['scale']:g}): incompatible expert "
+            f"{rescue['success']:.2f}"
+        )
+        key = demand["limit"]
+        print(
+            f"  demand: {demand['kinds']} {demand['demands']}; "
+            f"peak {key} / limit per joint (mean over episodes)"
+        )
+        for expert in ("compatible", "incompatible"):
+            fractions = " ".join(f"{f:.2f}" for f in demand[expert][f"peak_{key}_fraction_of_limit"])
+            print(f"    {expert:12s} {fractions}  at the limit: {demand[expert][f'{key}_saturated_joints']}")
+    if args.out is not None:
+        print(
+            f"wrote {args.out}"
+            + (f" and {result['posture_sweep']['picture']}" if "posture_sweep" in result else "")
         )
     return 0
 
@@ -463,14 +504,29 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "validate-task",
-        help="does posture decide success? compatible / incompatible expert, idle, replay",
+        help="does posture decide success? experts, idle, random walk, replay; mechanism checks",
         description="Success rates and mean TCI of the compatible expert, the incompatible expert, a "
-        "do-nothing policy and open-loop replays of recorded demonstrations, on fixed seeds.",
+        "do-nothing policy, a random walk of the setpoints and open-loop replays of recorded "
+        "demonstrations, on fixed seeds; with --mechanism also the posture sweep, the capacity rescue "
+        "(the task's deciding limit raised tenfold) and the measured torque / speed demand.",
     )
     p.add_argument("task", help="task name (e.g. box_lifting)")
     p.add_argument("--episodes", type=int, default=50, help="seeded episodes per policy (default 50)")
     p.add_argument(
         "--replays", type=int, default=10, help="demonstrations recorded and replayed (default 10)"
+    )
+    p.add_argument(
+        "--mechanism", action="store_true", help="also run posture_sweep, capacity_rescue and demand"
+    )
+    p.add_argument(
+        "--sweep-seeds", type=int, default=10, help="seeds per posture bin of the sweep (default 10)"
+    )
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="write the report to this JSON file (and the sweep picture next to it, STEM_posture_sweep.png)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(

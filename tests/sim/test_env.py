@@ -1,3 +1,5 @@
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -121,3 +123,64 @@ def test_plate_wiping_cleans_only_under_force_and_motion():
         obs, _, _, _, info = env.step(home_hold)
     assert obs["object_state"][3] == 0.0
     env.close()
+
+
+def test_every_task_is_registered_with_its_gym_id():
+    assert sim.gym_id("plate_wiping") == "manidp/PlateWiping-v0"
+    assert set(sim.GYM_IDS) == set(sim.TASKS)
+    for task, gym_id in sim.GYM_IDS.items():
+        assert gym.spec(gym_id).kwargs == {"task": task}
+
+
+def test_render_mode_follows_gymnasium():
+    e = gym.make("manidp/PlateWiping-v0", render_mode="rgb_array")
+    assert e.render_mode == "rgb_array"
+    e.reset(seed=0)
+    frame = e.render()
+    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8 and frame.std() > 0
+    e.close()
+    with pytest.raises(InvalidInputError, match="render_mode"):
+        sim.make("plate_wiping", render_mode="human")
+
+
+@pytest.mark.parametrize("task", sorted(sim.TASKS))
+def test_gymnasium_env_checker_passes(task):
+    from gymnasium.utils.env_checker import check_env
+
+    e = gym.make(sim.gym_id(task), render_mode="rgb_array")
+    try:
+        with warnings.catch_warnings():
+            # the checker's advice on unbounded observations and unnormalised actions: by design
+            warnings.filterwarnings("ignore", message=".*(infinity|symmetric and normalized).*")
+            check_env(e.unwrapped)
+    finally:
+        e.close()
+
+
+def test_limits_scale_and_peaks_stay_within_them():
+    plain, strong = sim.make("plug_removal"), sim.make("plug_removal", torque_scale=10.0, speed_scale=2.0)
+    np.testing.assert_allclose(strong.torque_limits, 10 * plain.torque_limits)
+    np.testing.assert_allclose(strong.speed_limits, 2 * plain.speed_limits)
+    assert plain.torque_limits[1] == 144.0 and plain.torque_limits[4] == 35.0
+    plain.record_peaks = True
+    obs, _ = plain.reset(seed=0)
+    expert = sim.make_expert("plug_removal", posture=1.0, seed=0)
+    for _ in range(50):
+        obs, *_ = plain.step(expert(obs))
+    peaks = plain.peaks()
+    assert (peaks["torque"] <= plain.torque_limits + 1e-9).all()
+    # the steep pull drives the right shoulder and wrist onto their torque limits
+    np.testing.assert_allclose(peaks["torque"][[7, 10]], plain.torque_limits[[7, 10]])
+    assert (peaks["speed"] > 0).all()
+    plain.reset(seed=0)
+    assert not plain.peaks()["torque"].any()
+    plain.close()
+    strong.close()
+
+
+def test_task_info_names_its_deciding_limit():
+    from dataclasses import replace
+
+    assert all(t.info.limit in ("torque", "speed") for t in sim.TASKS.values())
+    with pytest.raises(InvalidInputError, match="limit must be one of"):
+        replace(sim.TASKS["box_lifting"].info, limit="force")

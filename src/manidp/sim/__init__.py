@@ -1,7 +1,8 @@
 """The MuJoCo bimanual benchmark: environment, tasks and scripted experts.
 
-Part 1 of the benchmark: the environment, box lifting, plate wiping and plug removal, scripted
-experts, demonstration recording, task validation and replays (see the README for their status).
+The environment, the tasks of `TASKS` (each registered with gymnasium as `gym_id(task)`, e.g.
+manidp/BoxLifting-v0), scripted experts, demonstration recording, task validation and replays (see
+the README for their status).
 """
 
 import gymnasium as gym
@@ -10,11 +11,13 @@ from manidp.sim.env import BimanualEnv
 from manidp.sim.experts import make_expert
 from manidp.sim.tasks import TASKS
 
-GYM_IDS = {
-    "box_lifting": "manidp/BoxLifting-v0",
-    "plate_wiping": "manidp/PlateWiping-v0",
-    "plug_removal": "manidp/PlugRemoval-v0",
-}
+
+def gym_id(task: str) -> str:
+    """The gymnasium id of a task: box_lifting -> manidp/BoxLifting-v0."""
+    return "manidp/" + "".join(word.capitalize() for word in task.split("_")) + "-v0"
+
+
+GYM_IDS = {task: gym_id(task) for task in TASKS}
 for _task, _id in GYM_IDS.items():
     if _id not in gym.registry:
         gym.register(id=_id, entry_point="manidp.sim.env:BimanualEnv", kwargs={"task": _task})
@@ -27,6 +30,7 @@ def make(
     image_size: tuple[int, int] = (240, 320),
     torque_scale: float = 1.0,
     speed_scale: float = 1.0,
+    render_mode: str | None = None,
 ) -> BimanualEnv:
     """The gymnasium environment of `task` (one of `TASKS`); see `BimanualEnv` for the scales."""
     return BimanualEnv(
@@ -36,7 +40,8 @@ def make(
         image_size=image_size,
         torque_scale=torque_scale,
         speed_scale=speed_scale,
+        render_mode=render_mode,
     )
 
 
-__all__ = ["GYM_IDS", "TASKS", "BimanualEnv", "make", "make_expert"]
+__all__ = ["GYM_IDS", "TASKS", "BimanualEnv", "gym_id", "make", "make_expert"]

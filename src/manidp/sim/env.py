@@ -56,10 +56,18 @@ class BimanualEnv(gym.Env):
         image_size: tuple[int, int] = (240, 320),
         torque_scale: float = 1.0,
         speed_scale: float = 1.0,
+        render_mode: str | None = None,
     ) -> None:
         """`torque_scale` / `speed_scale` multiply the arm joints' torque limits (actuator force
         ranges) and speed limits: the mechanism checks raise the limit a task blames (e.g. tenfold)
-        and expect the incompatible posture to succeed."""
+        and expect the incompatible posture to succeed. `render_mode` None or "rgb_array"
+        (gymnasium's convention): `render()` returns the (H, W, 3) uint8 frame of the first camera
+        asked for, or of "angle"."""
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise InvalidInputError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
         for name, value in (("torque_scale", torque_scale), ("speed_scale", speed_scale)):
             if not (np.isfinite(value) and value > 0):
                 raise InvalidInputError(f"{name} must be a finite number > 0, got {value}")
@@ -97,6 +105,8 @@ class BimanualEnv(gym.Env):
         )
         self._finger_qadr = np.array([m.jnt_qposadr[m.joint(f"vx300s_{s}/left_finger").id] for s in SIDES])
         self._finger_dadr = np.array([m.jnt_dofadr[m.joint(f"vx300s_{s}/left_finger").id] for s in SIDES])
+        # the mirrored finger of each gripper (its slide coordinate is the negative of the left one's)
+        self._mirror_qadr = np.array([m.jnt_qposadr[m.joint(f"vx300s_{s}/right_finger").id] for s in SIDES])
         act_joint = [m.joint(m.actuator_trnid[i, 0]).name for i in range(m.nu)]
         self._arm_act = np.array([act_joint.index(f"vx300s_{s}/{j}") for s in SIDES for j in ARM_JOINTS])
         self._finger_act = np.array(
@@ -109,6 +119,11 @@ class BimanualEnv(gym.Env):
         self._upper = self.arm.limits.upper.reshape(-1).numpy()
         self._vmax = self.arm.limits.velocity.reshape(-1).numpy() * speed_scale
         self.torque_scale, self.speed_scale = float(torque_scale), float(speed_scale)
+        self._torque_limit = np.abs(self.model.actuator_forcerange[self._arm_act, 1])
+        # with `record_peaks` set, each episode's largest |joint torque| (N m, the actuators' force)
+        # and |joint speed| (rad/s) of the 12 arm joints over all physics steps (`peaks()`)
+        self.record_peaks = False
+        self._peak_torque, self._peak_speed = np.zeros(12), np.zeros(12)
         self._directions = torch.tensor(task.info.directions, dtype=torch.float64)
         self._demands = torch.tensor(task.info.demands, dtype=torch.float64)
         low = np.concatenate([self._lower[:6], [0.0], self._lower[6:], [0.0]])
@@ -190,7 +205,23 @@ class BimanualEnv(gym.Env):
         return self._renderer.render().copy()
 
     def render(self) -> np.ndarray:
+        """The (H, W, 3) uint8 frame of the first camera asked for, or of "angle"."""
         return self.render_camera(self.cameras[0] if self.cameras else "angle")
+
+    @property
+    def torque_limits(self) -> np.ndarray:
+        """(12,) the arm joints' torque limits [N m] (left, right), as scaled by `torque_scale`."""
+        return self._torque_limit.copy()
+
+    @property
+    def speed_limits(self) -> np.ndarray:
+        """(12,) the arm joints' speed limits [rad/s] (left, right), as scaled by `speed_scale`."""
+        return self._vmax.copy()
+
+    def peaks(self) -> dict[str, np.ndarray]:
+        """This episode's peak |torque| (12,) [N m] and |speed| (12,) [rad/s] of the arm joints, over
+        every physics step since `reset` (zeros unless `record_peaks` was set before it)."""
+        return {"torque": self._peak_torque.copy(), "speed": self._peak_speed.copy()}
 
     # ----------------------------------------------------------------- control
     def _set_grippers(self, action14: np.ndarray) -> None:
@@ -202,6 +233,7 @@ class BimanualEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
             self.np_random = np.random.default_rng(seed)
+        self._peak_torque[:], self._peak_speed[:] = 0.0, 0.0
         mujoco.mj_resetData(self.model, self.data)
         home = self.arm.home.numpy()
         start = self.task.initial_arm_qpos(self.arm, self.np_random)
@@ -210,6 +242,7 @@ class BimanualEnv(gym.Env):
         )
         self.data.qpos[self._arm_qadr] = arm_home
         self.data.qpos[self._finger_qadr] = [gripper_to_fingers(home[6]), gripper_to_fingers(home[13])]
+        self.data.qpos[self._mirror_qadr] = -self.data.qpos[self._finger_qadr]
         self._difficulty = self.task.reset(self.model, self.data, self.np_random)
         self._setpoint = arm_home.copy()
         self.data.ctrl[self._arm_act] = arm_home
@@ -244,6 +277,11 @@ class BimanualEnv(gym.Env):
             self.data.ctrl[self._arm_act] = self._setpoint
             mujoco.mj_step(self.model, self.data)
             self.task.physics_step(self.model, self.data)
+            if self.record_peaks:
+                np.maximum(
+                    self._peak_torque, np.abs(self.data.actuator_force[self._arm_act]), out=self._peak_torque
+                )
+                np.maximum(self._peak_speed, np.abs(self.data.qvel[self._arm_dadr]), out=self._peak_speed)
         self._step_count += 1
         obs = self._observation()
         info = self._info(obs)

@@ -7,6 +7,8 @@ Changes to the shipped model (nothing is copied into the repository):
   gripper is level, on an edge when it is pitched;
 - task objects collide with pads and the table only (collision bit 2), not with fingers or links;
 - the table collides through a flat box at z = 0 (the mesh's convex hull is not flat);
+- finger slide joints' friction loss lowered from 30 N (more than the 7 N their servos exert, so
+  the grippers never moved) to `FINGER_FRICTION`;
 - physics step 0.002 s, shadows and multisampling off for fast offscreen rendering;
 - the cameras of gym-aloha ("top", "angle", "left_pillar", "right_pillar", "front_close").
 """
@@ -31,6 +33,7 @@ FINGER_RANGE = (0.021, 0.057)  # m, finger slide joint: closed .. open
 ARM_KP = (800.0, 1600.0, 800.0, 200.0, 300.0, 100.0)
 ARM_KV = (40.0, 80.0, 40.0, 4.0, 6.0, 2.0)
 JOINT_FRICTION = 2.0  # N m, instead of gym-aloha's 30-60
+FINGER_FRICTION = 1.0  # N, finger slide joints (gym-aloha: 30 N, above the 7.2 N of their servos)
 JOINT_ARMATURE = 0.02  # kg m^2, reflected rotor inertia of geared servos (gym-aloha has none)
 
 
@@ -82,6 +85,9 @@ def build_scene_spec() -> mujoco.MjSpec:
             friction=[1.0, 0.02, 0.001],
         )
         pad.group = 1
+    for joint in spec.joints:
+        if joint.name.split("/")[-1] in ("left_finger", "right_finger"):
+            joint.frictionloss = FINGER_FRICTION
     for side in SIDES:  # the two fingers of a gripper overlap slightly: ignore their contacts
         spec.add_exclude(
             bodyname1=f"vx300s_{side}/left_finger_link", bodyname2=f"vx300s_{side}/right_finger_link"

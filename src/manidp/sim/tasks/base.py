@@ -8,6 +8,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from manidp.errors import InvalidInputError
+
+LIMITS = ("torque", "speed")
+
 
 @dataclass(frozen=True)
 class TaskInfo:
@@ -19,6 +23,9 @@ class TaskInfo:
         needs along each (N or m/s, in the ellipsoid's convention: BAM shares a load between the
         hands), for the capacity TCI (see manidp.manipulability.tci).
     episode_steps: control steps at 10 Hz; difficulty: (low, high) of the hidden parameter.
+    limit: the joint limit that decides the task, "torque" or "speed": the one the mechanism check
+        (`capacity_rescue` of `manidp.sim.validate`) raises tenfold, expecting the incompatible
+        posture to succeed then.
     """
 
     name: str
@@ -32,6 +39,11 @@ class TaskInfo:
     difficulty_name: str
     object_state: str
     description: str
+    limit: str = "torque"
+
+    def __post_init__(self) -> None:
+        if self.limit not in LIMITS:
+            raise InvalidInputError(f"task {self.name!r}: limit must be one of {LIMITS}, got {self.limit!r}")
 
 
 class Task(ABC):

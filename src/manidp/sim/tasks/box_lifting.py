@@ -52,6 +52,7 @@ class BoxLifting(Task):
         difficulty_name="box mass [kg]",
         object_state="box position (3) [m] and orientation quaternion w, x, y, z (4)",
         description="squeeze the box between both hands along x and lift it by 6 cm",
+        limit="torque",
     )
 
     def add_objects(self, spec: mujoco.MjSpec) -> None:

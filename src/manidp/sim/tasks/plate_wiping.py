@@ -48,6 +48,7 @@ class PlateWiping(HeldByLeftHand, Task):
         difficulty_name="normal force needed to clean [N]",
         object_state="plate face centre (3) [m], cleaned fraction (1)",
         description="hold the plate with the left hand and wipe its dirt patch clean with the right",
+        limit="torque",
     )
 
     def add_objects(self, spec: mujoco.MjSpec) -> None:

@@ -21,12 +21,14 @@ import torch
 from manidp.sim.ik import place_hand
 from manidp.sim.scene import ARM_KP, OBJECT_BIT, PAD_RADIUS
 from manidp.sim.tasks.base import Task, TaskInfo
+from manidp.sim.tasks.grasp import WeldGrasp
 from manidp.sim.tasks.left_hold import HeldByLeftHand
 
 STRIP_HALF = np.array([0.13, 0.04, 0.025])  # m
 PLUG_HALF = np.array([0.03, 0.025, 0.02])  # m
 PULL_OUT = 0.03  # m of slide travel for success
-PULL_FORCE = 460.0  # N, the expert's commanded pull
+PULL_FORCE = 700.0  # N, the expert's commanded pull
+CLOSE_STEP = 36  # the expert has closed its gripper on the plug
 POSTURE_KNOTS = (0.0, 0.25, 0.75, 1.0)
 PITCH_KNOTS = (-0.05, 0.12, 1.0, 1.4)  # rad, the right gripper's pitch
 
@@ -38,15 +40,17 @@ class PlugRemoval(HeldByLeftHand, Task):
         representation="brm",
         directions=((1.0, 0.0, 0.0),),
         kinds=("force",),
-        demands=(600.0,),  # N, the middle of the holding-force range
+        demands=(700.0,),  # N, the middle of the holding-force range
         episode_steps=70,
-        difficulty=(540.0, 660.0),
+        difficulty=(660.0, 740.0),
         difficulty_name="plug holding force [N]",
         object_state="plug position (3) [m], plug slide travel (1) [m], strip end position (3) [m]",
         description="hold the strip with the left hand, grasp the plug with the right and pull it 3 cm out",
+        limit="torque",
     )
 
     def add_objects(self, spec: mujoco.MjSpec) -> None:
+        self.grasp = WeldGrasp("right_grasp", "right", "plug", ("plug",))
         grip = spec.body("vx300s_left/gripper_link")
         site = next(s for s in grip.sites if s.name == "left/ee")
         strip_centre = site.pos + np.array([2 * PAD_RADIUS + STRIP_HALF[0], 0.0, 0.0])
@@ -82,51 +86,25 @@ class PlugRemoval(HeldByLeftHand, Task):
             condim=4,
             friction=[1.0, 0.02, 0.001],
         )
-        spec.add_equality(
-            name="right_grasp",
-            type=mujoco.mjtEq.mjEQ_WELD,
-            objtype=mujoco.mjtObj.mjOBJ_BODY,
-            name1="vx300s_right/gripper_link",
-            name2="plug",
-            active=False,
-            # direct stiffness and damping: the default time-constant form scales with the
-            # light plug's mass and would let the grasp stretch by metres under 400 N
-            solref=[-3.0e4, -400.0],
-        )
+        self.grasp.add(spec)
 
     def bind(self, model: mujoco.MjModel) -> None:
         self.plug_body = model.body("plug").id
         self.plug_geom = model.geom("plug").id
-        self.pad = model.geom("right/pad").id
-        self.grip = model.body("vx300s_right/gripper_link").id
         joint = model.joint("plug_slide").id
         self.qadr, self.dof = model.jnt_qposadr[joint], model.jnt_dofadr[joint]
-        self.weld = model.equality("right_grasp").id
+        self.grasp.bind(model)
         self.strip_end = model.site("strip_end").id
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> float:
         force = float(rng.uniform(*self.info.difficulty))
         model.dof_frictionloss[self.dof] = force
-        data.eq_active[self.weld] = 0
+        self.grasp.reset(data)
         data.qpos[self.qadr] = 0.0
         return force
 
     def physics_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        if data.eq_active[self.weld]:
-            return
-        for c in data.contact[: data.ncon]:
-            if {c.geom1, c.geom2} == {self.plug_geom, self.pad}:
-                # grasp: weld the plug to the gripper at their current relative pose
-                r1, r2 = data.xmat[self.grip].reshape(3, 3), data.xmat[self.plug_body].reshape(3, 3)
-                rel_pos = r1.T @ (data.xpos[self.plug_body] - data.xpos[self.grip])
-                rel_quat = np.zeros(4)
-                mujoco.mju_mat2Quat(rel_quat, (r1.T @ r2).reshape(-1))
-                model.eq_data[self.weld, 0:3] = 0.0
-                model.eq_data[self.weld, 3:6] = rel_pos
-                model.eq_data[self.weld, 6:10] = rel_quat
-                model.eq_data[self.weld, 10] = 1.0
-                data.eq_active[self.weld] = 1
-                return
+        self.grasp.update(model, data)
 
     def object_state(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         return np.concatenate(
@@ -148,7 +126,16 @@ class PlugRemoval(HeldByLeftHand, Task):
         left_hold = self.left_hold_setpoint(arm, q0, np.array([-PULL_FORCE, 0, 0, 0, 0, 0]))
         q_prev = torch.from_numpy(home[7:13])
         out = [(0, q0)]
-        for step, dx, pull in ((20, 0.04, False), (30, -0.005, False), (55, 0.06, True), (70, 0.06, True)):
+        # (step, pad x offset from touching the end, right gripper opening, pull): approach open,
+        # touch (the pad 5 mm into the end, standing still), close on the plug (grasp), pull
+        plan = (
+            (20, 0.04, 1.0, False),
+            (30, -0.005, 1.0, False),
+            (CLOSE_STEP, -0.005, 0.0, False),
+            (55, 0.06, 0.0, True),
+            (70, 0.06, 0.0, True),
+        )
+        for step, dx, opening, pull in plan:
             wrench = np.array([PULL_FORCE, 0, 0, 0, 0, 0]) if pull else None
             q_prev = place_hand(
                 arm, 1, end + np.array([dx, 0.0, 0.0]), pitch, q_prev, PAD_RADIUS, wrench, ARM_KP
@@ -156,5 +143,6 @@ class PlugRemoval(HeldByLeftHand, Task):
             q = q0.copy()
             q[:6] = left_hold if pull else q0[:6]
             q[7:13] = q_prev.numpy()
+            q[13] = opening
             out.append((step, q))
         return out

@@ -1,0 +1,48 @@
+"""The posture sweep of a task's validation: expert success and mean capacity TCI against posture s."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from manidp.errors import InvalidInputError
+from manidp.viz.style import plt, save_figure
+
+COMPATIBLE, INCOMPATIBLE = (0.0, 0.25), (0.75, 1.0)  # the experts' posture ranges (manidp.sim.experts)
+
+
+def plot_posture_sweep(sweep: Mapping[str, Any], path: str | Path, title: str = "") -> Path:
+    """Success rate (left axis, [0, 1]) and mean capacity TCI (right axis, [0, 1]) per posture bin,
+    from a report's `posture_sweep` ({"postures", "success", "tci", "seeds"}); the compatible and
+    incompatible posture ranges are shaded."""
+    s = np.asarray(sweep["postures"], dtype=np.float64)
+    success = np.asarray(sweep["success"], dtype=np.float64)
+    tci = np.asarray(sweep["tci"], dtype=np.float64)
+    if not (s.ndim == 1 and s.shape == success.shape == tci.shape and len(s) > 0):
+        raise InvalidInputError(
+            f"posture_sweep needs postures, success and tci of one equal length, got shapes "
+            f"{s.shape}, {success.shape}, {tci.shape}"
+        )
+    fig, ax = plt.subplots(figsize=(6.4, 3.8), layout="constrained")
+    ax.axvspan(*COMPATIBLE, color="tab:green", alpha=0.12, label="compatible range")
+    ax.axvspan(*INCOMPATIBLE, color="tab:red", alpha=0.12, label="incompatible range")
+    ax.plot(
+        s, success, "o-", color="tab:blue", lw=1.8, label=f"success ({sweep.get('seeds', '?')} seeds/bin)"
+    )
+    ax.set_xlabel("posture s")
+    ax.set_ylabel("expert success rate", color="tab:blue")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlim(s.min() - 0.03, s.max() + 0.03)
+    ax.grid(alpha=0.3)
+    twin = ax.twinx()
+    twin.plot(s, tci, "s--", color="tab:orange", lw=1.5, label="mean capacity TCI")
+    twin.set_ylabel("mean capacity TCI", color="tab:orange")
+    twin.set_ylim(-0.03, 1.03)
+    handles = ax.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
+    ax.legend(handles=handles, loc="lower left", fontsize=8)
+    if title:
+        ax.set_title(title)
+    return save_figure(fig, path)
