@@ -115,14 +115,20 @@ class PlateWiping(HeldByLeftHand, Task):
         return self.threshold
 
     def physics_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        pairs = data.contact.geom  # (ncon, 2): find the pad-plate contacts without a Python loop
+        hits = np.flatnonzero(
+            ((pairs[:, 0] == self.plate_geom) & (pairs[:, 1] == self.pad))
+            | ((pairs[:, 0] == self.pad) & (pairs[:, 1] == self.plate_geom))
+        )
+        if len(hits) == 0:
+            return
         force = np.zeros(6)
         total, points, normal = 0.0, [], None
-        for k, c in enumerate(data.contact[: data.ncon]):
-            if {c.geom1, c.geom2} == {self.plate_geom, self.pad}:
-                mujoco.mj_contactForce(model, data, k, force)
-                total += force[0]
-                points.append(c.pos.copy())
-                normal = c.frame[:3].copy()
+        for k in hits:
+            mujoco.mj_contactForce(model, data, int(k), force)
+            total += force[0]
+            points.append(data.contact.pos[k].copy())
+            normal = data.contact.frame[k, :3].copy()
         if total < self.threshold:
             return
         # sliding speed of the pad over the plate, tangential to the contact

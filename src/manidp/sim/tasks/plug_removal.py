@@ -2,14 +2,17 @@
 
 The strip is held rigidly by the left gripper (a body attached to it). The plug sits on a slide
 joint in the strip's far end, along the strip (the world x axis, toward the right arm), held by
-friction loss: the holding force, 540-660 N, is the hidden difficulty. The right pad grasps the
-plug when it touches its end (a stiff weld activated at the touching pose, so the grasp itself
-does not slip) and must pull it 3 cm out against the holding force. The expert commands the pull
-as a force through its position servos, so the right arm's torque-limited force capacity toward
-its own base decides. Measured on seed 0: a level right gripper pulls the plug 4-5 cm out at
-520-700 N; pitched by 1.0 rad it manages 2.3 cm at 520 N and none at 620 N; by 1.2 rad or more,
-nothing at 300 N. The bimanual coordination enters through the left arm, which must hold the strip
-against the same force.
+friction loss: the holding force, 660-740 N, is the hidden difficulty. The right hand grasps the
+plug only by closing its gripper on it while its pad touches the plug's end and barely moves
+(`WeldGrasp`: a stiff weld made at the pose of that moment; a touch, a bump or a strike never
+grasps), and must pull it 3 cm out against the holding force. The expert touches the end with an
+open gripper, closes it, and commands a 700 N pull through its position servos (setpoint offset
+Kp^-1 J^T f, plus 6 cm of travel), so the right arm's torque-limited force capacity toward its own
+base decides, not the servo stiffness. Measured on seed 0 (pull travel after the episode): a level
+right gripper (s <= 0.25) pulls the plug out up to about 780 N; pitched by 1.0-1.4 rad (s >= 0.75)
+only up to about 580-640 N, its shoulder and wrist-angle joints on their torque limits; with the torque
+limits raised tenfold the steep expert pulls it out at 800 N too. The bimanual coordination enters
+through the left arm, which must hold the strip against the same force.
 """
 
 from __future__ import annotations
@@ -115,7 +118,8 @@ class PlugRemoval(HeldByLeftHand, Task):
         return bool(data.qpos[self.qadr] > PULL_OUT)
 
     def expert_plan(self, arm, obs, s: float) -> list[tuple[int, np.ndarray]]:
-        """Left: hold still (resisting the pull). Right: approach the plug's end, touch (grasp), pull 6 cm."""
+        """Left: hold still (resisting the pull). Right: approach the plug's end with an open gripper,
+        touch it, close the gripper on it (grasp), pull 6 cm with PULL_FORCE."""
         pitch = float(np.interp(s, POSTURE_KNOTS, PITCH_KNOTS))
         q0 = obs["qpos"].copy()
         plug = obs["object_state"][:3]
