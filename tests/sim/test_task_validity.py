@@ -66,15 +66,3 @@ def test_task_validity_and_mechanism_on_50_seeds(task):
     # the deciding limit is reached by the incompatible expert in some joint
     limit = result["demand"]["limit"]
     assert result["demand"]["incompatible"][f"{limit}_saturated_joints"]
-
-
-def test_a_random_strike_does_not_clean_the_plate():
-    """Seed 10044's random walk strikes the plate with the right pad at step 5 (spikes above the
-    pressing threshold while sliding); only sustained (filtered) pressing cleans."""
-    env = sim.make("plate_wiping")
-    try:
-        walk = RandomWalk(env.action_space.low, env.action_space.high, 10044)
-        rec = run_episode(env, walk, 10044)
-    finally:
-        env.close()
-    assert not rec.success and rec.object_state[-1, 3] == 0.0

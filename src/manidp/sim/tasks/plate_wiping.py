@@ -3,9 +3,7 @@
 The plate hangs at the end of a 0.30 m handle held rigidly by the left gripper, its face vertical
 and facing the right arm (its normal along world +x). The dirt patch is a
 grid of cells; a cell is cleaned when the right pad slides over it (faster than 2 cm/s) while
-pressing with a normal force above a threshold, the hidden difficulty (drawn per episode); the
-force counts through a first-order filter (time constant `PRESS_TAU`), so that sustained pressing
-cleans and the spike of a strike does not. The
+pressing with a normal force above a threshold, the hidden difficulty (drawn per episode). The
 press is along world x, the right arm's reach direction 0.33 m in front of its first joint, where
 its torque-limited force capacity depends on the gripper's pitch; the expert commands the press as
 a force through its position servos and wipes back and forth along y. Success: at least
@@ -28,9 +26,6 @@ PLATE_HALF = np.array([0.01, 0.15, 0.10])  # m: thin along x, the face is y-z
 CELLS = (4, 2)  # columns along y, rows along z
 PATCH_HALF = np.array([0.10, 0.04])  # m, y and z half extents of the dirt patch
 MIN_SPEED = 0.02  # m/s sliding speed for cleaning
-PRESS_TAU = (
-    0.1  # s: the pressing force counts through a first-order filter, so a strike's spike does not clean
-)
 CLEAN_FRACTION = 0.75
 PRESS_FORCE = 450.0  # N, the expert's commanded press
 STROKE = 0.09  # m, half amplitude of the wiping strokes along y
@@ -112,11 +107,9 @@ class PlateWiping(HeldByLeftHand, Task):
         self.cell_geoms = np.array([[model.geom(f"dirt_{i}_{j}").id for j in range(nz)] for i in range(ny)])
         self.cleaned = np.zeros(CELLS, dtype=bool)
         self.threshold = self.info.difficulty[0]
-        self.press = 0.0  # N, the filtered pad-plate normal force
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> float:
         self.threshold = float(rng.uniform(*self.info.difficulty))
-        self.press = 0.0
         self.cleaned[:] = False
         model.geom_rgba[self.cell_geoms.reshape(-1)] = DIRT_RGBA
         return self.threshold
@@ -127,6 +120,8 @@ class PlateWiping(HeldByLeftHand, Task):
             ((pairs[:, 0] == self.plate_geom) & (pairs[:, 1] == self.pad))
             | ((pairs[:, 0] == self.pad) & (pairs[:, 1] == self.plate_geom))
         )
+        if len(hits) == 0:
+            return
         force = np.zeros(6)
         total, points, normal = 0.0, [], None
         for k in hits:
@@ -134,8 +129,7 @@ class PlateWiping(HeldByLeftHand, Task):
             total += force[0]
             points.append(data.contact.pos[k].copy())
             normal = data.contact.frame[k, :3].copy()
-        self.press += min(1.0, model.opt.timestep / PRESS_TAU) * (total - self.press)
-        if len(hits) == 0 or self.press < self.threshold:
+        if total < self.threshold:
             return
         # sliding speed of the pad over the plate, tangential to the contact
         vel = np.zeros(6)
