@@ -49,9 +49,9 @@ LIFT_Z = 0.40  # m: the top edge's height while carried over the bar
 FAR_Y = 0.12  # m beyond the bar's axis where the hands let go
 RELEASE_DZ = 0.0  # m above the bar's axis where the hands let go
 RELEASE_OPENING = 0.5  # a gripper commanded open beyond this lets go of its corner
-HINGE_DAMPING = 0.2  # N m s / rad
+HINGE_DAMPING = 1.0  # N m s / rad
 TOWEL_FRICTION = 0.6
-MEAN_MASS = 34.0  # kg, the middle of the difficulty range: the demand the TCI measures against
+MEAN_MASS = 33.0  # kg, the middle of the difficulty range: the demand the TCI measures against
 GRAVITY = 9.81
 HANG_DEPTH = 0.06  # m below the bar's top, on both sides, for success
 REST_SPEED = 0.05  # m/s
@@ -59,7 +59,7 @@ START_PITCH = 0.7  # rad: the start posture's gripper pitch (the expert then tur
 # gripper pitch (rad) of the expert as a function of the posture s in [0, 1], piecewise linear:
 # steep (wrist above the corner, high lifting capacity) for s <= 0.25, level for s >= 0.75
 POSTURE_KNOTS = (0.0, 0.25, 0.75, 1.0)
-PITCH_KNOTS = (1.55, 1.35, 0.3, 0.0)
+PITCH_KNOTS = (1.55, 1.45, 0.3, 0.0)
 
 
 def _hand_point(side: int, y: float, z: float) -> np.ndarray:
@@ -75,7 +75,7 @@ class TowelHanging(Task):
         kinds=("force",),
         demands=(MEAN_MASS * GRAVITY,),  # N: both hands together lift the towel's weight
         episode_steps=80,
-        difficulty=(32.0, 36.0),
+        difficulty=(31.0, 35.0),
         difficulty_name="towel mass [kg]",
         object_state=(
             "top edge centre (3) [m], towel centre of mass (3) [m], bar axis centre (3) [m], "
