@@ -55,7 +55,8 @@ def test_grasp_holds_releases_on_opening_and_never_reengages_on_touch(env):
         pads = {env.model.geom(f"{s}/pad").id for s in ("left", "right")}
         slats = set(env.task.slat_geoms.tolist())
         touched |= any(
-            {c.geom1, c.geom2} & pads and {c.geom1, c.geom2} & slats for c in env.data.contact[: env.data.ncon]
+            {c.geom1, c.geom2} & pads and {c.geom1, c.geom2} & slats
+            for c in env.data.contact[: env.data.ncon]
         )
         assert obs["object_state"][9:11].tolist() == [0.0, 0.0] and not info["success"]
     assert touched  # the pads did touch the towel
@@ -83,7 +84,9 @@ def test_level_expert_is_rescued_by_tenfold_torque(seed):
 def test_capacity_rescue_on_50_seeds():
     rescue = sim.make("towel_hanging", torque_scale=10.0)
     wins = [
-        run_episode(rescue, sim.make_expert("towel_hanging", "incompatible", seed=10_000 + i), 10_000 + i).success
+        run_episode(
+            rescue, sim.make_expert("towel_hanging", "incompatible", seed=10_000 + i), 10_000 + i
+        ).success
         for i in range(50)
     ]
     rescue.close()

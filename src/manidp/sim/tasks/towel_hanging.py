@@ -1,29 +1,33 @@
 """Towel hanging (symmetric, BAM): both hands hold a heavy wet towel by its top corners, lift it
 and drape it over a bar.
 
-The towel is a chain of `SLATS` rigid slats (capsules 0.40 m wide along x, `SEGMENT` apart) joined
-by damped hinges about x: a coarse cloth that only folds across its length, which is all that
-draping over a bar parallel to x needs, and cheap to simulate. Its top slat is held at both ends by
-the grippers from the start: a connect constraint per hand (standing for the closed fingers' grip)
-ties each corner to the point between that gripper's fingers. A hand lets go for good at the first
-command that opens its gripper past `RELEASE_OPENING`; nothing ever grasps again, so no touch can.
-At the start the towel hangs from the hands 0.13 m above the table, its lower half lying on it.
+The towel is a chain of `SLATS` rigid panels (0.40 m wide along x, 4 cm long, 1.2 cm thick; 0.32 m
+in all) joined at their edges by damped hinges about x: a coarse cloth that folds only across its
+length, which is all that draping over a bar parallel to x needs, and cheap to simulate (panels
+with the hinges on their edges, not at their centres, so that friction on the bar cannot just spin
+them). Its top panel is held at both ends from the start: one connect constraint per hand
+(standing for the closed fingers' grip) ties each corner to the point between that gripper's
+fingers. A hand lets go for good at the first command that opens its gripper past
+`RELEASE_OPENING`; nothing ever grasps again, so no touch can. At the start the towel hangs from
+the hands 0.13 m above the table, the lower part of it lying on the table.
 
-The bar (a 3 cm thick rod along x) stands at y = BAR_Y, 0.28 m high; the expert lifts the towel's
-top edge to 0.40 m (the towel then hangs free, its full weight on the hands), carries it over the
-bar, lowers it on the far side and lets go: the top falls on the far side and the towel hangs over
-the bar. The towel's mass, 32-36 kg (the hidden difficulty: the benchmark's arms are about ten
-times stronger than a real ViperX, and so is the wet towel heavier), loads each hand with
-157-177 N straight down. The torque-limited elbow decides how much an arm can lift there: with the
-gripper pitched steeply down (the wrist above the corner) an arm holds 196-220 N, with a level
-gripper (the wrist 0.15 m behind it, the elbow's lever longer) only 127-134 N. With a level grip the
-elbows give way, the towel sinks to the table and the top edge never clears the bar; with the
-torque limits raised tenfold the level expert hangs it too. The posture s maps to the pitch: steep
-(1.35-1.55 rad) for s <= 0.25, level (0-0.3 rad) for s >= 0.75.
+The bar (a 3 cm thick rod along x, 0.28 m high at y = 0.52, jittered by 1-1.5 cm) stands in front
+of the hands. The expert lifts the towel's top edge to 0.40 m, where the towel hangs free and its
+whole weight is on the hands, carries it over the bar (the towel's lower part slides over the bar),
+lowers it to the bar's height 12 cm beyond it and lets go: the top part falls on the far side and
+the towel hangs over the bar. The towel's mass, 31-35 kg (the hidden difficulty; the benchmark's
+arms are about ten times stronger than a real ViperX, and the towel is heavier in proportion),
+loads each hand with 152-172 N straight down. The torque-limited elbow (59 N m) decides how much an
+arm can lift there: with the gripper pitched steeply down (1.45-1.55 rad, the wrist above the
+corner) its lever is about 0.29 m and an arm holds 196-237 N; with a level gripper (0-0.3 rad, the
+wrist 0.15 m behind the corner) the lever is 0.46 m and an arm holds only 127-134 N. With a level
+grip the elbows give way, the towel sinks and the hands pass below the bar, so the towel ends on
+the table; with the torque limits raised tenfold the level expert hangs it too. The posture s maps
+to the pitch: steep for s <= 0.25, level for s >= 0.75.
 
-Success: both corners released, the towel at rest (slat speeds below 5 cm/s) touching the bar,
-its centre of mass below the bar's top and slats hanging at least `HANG_DEPTH` below the bar's top
-on both sides of it.
+Success: both corners released, the towel at rest (panel speeds below 5 cm/s) touching the bar,
+off the table, its centre of mass below the bar's top and panels hanging at least `HANG_DEPTH`
+below the bar's top on both sides of it.
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ from manidp.sim.scene import ARM_KP, OBJECT_BIT, TABLE_TOP_Z, gripper_to_fingers
 from manidp.sim.tasks.base import Task, TaskInfo
 
 SLATS = 8
-SEGMENT = 0.04  # m between neighbouring slats' axes
+SEGMENT = 0.04  # m: a panel's length, between its hinges
 SLAT_HALF_THICKNESS = 0.006  # m
 HALF_WIDTH = 0.20  # m: the towel spans x in [-0.2, 0.2]; the hands hold it at its ends
 BAR_RADIUS = 0.015  # m
@@ -109,7 +113,9 @@ class TowelHanging(Task):
         parent = spec.worldbody
         mass = MEAN_MASS / SLATS
         for k in range(SLATS):
-            body = parent.add_body(name=f"towel_{k}", pos=[0.0, START_Y, START_Z] if k == 0 else [0, 0, -SEGMENT])
+            body = parent.add_body(
+                name=f"towel_{k}", pos=[0.0, START_Y, START_Z] if k == 0 else [0, 0, -SEGMENT]
+            )
             if k == 0:
                 body.add_freejoint(name="towel_free")
             else:
@@ -158,7 +164,9 @@ class TowelHanging(Task):
         self.bar_mocap = model.body_mocapid[self.bar_body]
         self.bar_geom = model.geom("towel_bar").id
         self.free_qadr = model.jnt_qposadr[model.joint("towel_free").id]
-        self.hinge_qadr = np.array([model.jnt_qposadr[model.joint(f"towel_hinge_{k}").id] for k in range(1, SLATS)])
+        self.hinge_qadr = np.array(
+            [model.jnt_qposadr[model.joint(f"towel_hinge_{k}").id] for k in range(1, SLATS)]
+        )
         self.corners = np.array([model.equality(f"{side}_corner").id for side in ("left", "right")])
         for side, eq in zip(("left", "right"), self.corners, strict=True):
             # anchors: the point between the fingers (gripper frame) and the top slat's end (its
@@ -175,7 +183,12 @@ class TowelHanging(Task):
         q = []
         for side in (0, 1):
             q_side = place_hand(
-                arm, side, _hand_point(side, START_Y, START_Z), START_PITCH, torch.from_numpy(home[7 * side : 7 * side + 6]), 0.0
+                arm,
+                side,
+                _hand_point(side, START_Y, START_Z),
+                START_PITCH,
+                torch.from_numpy(home[7 * side : 7 * side + 6]),
+                0.0,
             )
             q.append(q_side.numpy())
         return np.concatenate(q)
@@ -206,7 +219,12 @@ class TowelHanging(Task):
 
     def object_state(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         return np.concatenate(
-            [data.xpos[self.slats[0]], self._com(model, data), self.bar, data.eq_active[self.corners].astype(float)]
+            [
+                data.xpos[self.slats[0]],
+                self._com(model, data),
+                self.bar,
+                data.eq_active[self.corners].astype(float),
+            ]
         )
 
     def success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
@@ -260,7 +278,14 @@ class TowelHanging(Task):
             q = q0.copy()
             for side in (0, 1):
                 q_prev[side] = place_hand(
-                    arm, side, _hand_point(side, y, z), pitch, q_prev[side], 0.0, hold if loaded else None, ARM_KP
+                    arm,
+                    side,
+                    _hand_point(side, y, z),
+                    pitch,
+                    q_prev[side],
+                    0.0,
+                    hold if loaded else None,
+                    ARM_KP,
                 )
                 q[7 * side : 7 * side + 6] = q_prev[side].numpy()
             q[6] = q[13] = opening
