@@ -23,7 +23,9 @@ corner) its lever is about 0.29 m and an arm holds 196-237 N; with a level gripp
 wrist 0.15 m behind the corner) the lever is 0.46 m and an arm holds only 127-134 N. With a level
 grip the elbows give way, the towel sinks and the hands pass below the bar, so the towel ends on
 the table; with the torque limits raised tenfold the level expert hangs it too. The posture s maps
-to the pitch: steep for s <= 0.25, level for s >= 0.75.
+to the pitch: steep for s <= 0.25, level for s >= 0.75. Measured on seeds 10000+ (10 per s): the
+expert succeeds always for s <= 0.2, 6 and 2 in 10 at s = 0.3 and 0.4 (pitch 1.3, 1.1: the band
+that is neither), never for s = 0.5-0.8, and 2 in 10 at s = 0.9 (26% of 50 for s in [0.75, 1]).
 
 Success: both corners released, the towel at rest (panel speeds below 5 cm/s) touching the bar,
 off the table, its centre of mass below the bar's top and panels hanging at least `HANG_DEPTH`
