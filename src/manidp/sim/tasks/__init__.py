@@ -5,11 +5,13 @@ from manidp.sim.tasks.base import Task, TaskInfo
 from manidp.sim.tasks.box_lifting import BoxLifting
 from manidp.sim.tasks.plate_wiping import PlateWiping
 from manidp.sim.tasks.plug_removal import PlugRemoval
+from manidp.sim.tasks.water_pouring import WaterPouring
 
 TASKS: dict[str, type[Task]] = {
     "box_lifting": BoxLifting,
     "plate_wiping": PlateWiping,
     "plug_removal": PlugRemoval,
+    "water_pouring": WaterPouring,
 }
 
-__all__ = ["TASKS", "BoxLifting", "PlateWiping", "PlugRemoval", "Task", "TaskInfo"]
+__all__ = ["TASKS", "BoxLifting", "PlateWiping", "PlugRemoval", "Task", "TaskInfo", "WaterPouring"]
