@@ -6,7 +6,7 @@ import pytest
 
 from manidp.sim.validate import ValidationConfig, validate_task
 
-TASKS = ["box_lifting", "plug_removal", "plate_wiping"]
+TASKS = ["box_lifting", "plug_removal", "plate_wiping", "water_pouring"]
 
 
 def _check(result: dict, compatible: float, incompatible: float) -> None:

@@ -1,0 +1,102 @@
+"""Water pouring: the spheres start in the bottle, the success test counts the spheres in the cup, and
+the posture fails through the torque limits (the rescue with tenfold limits pours)."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from manidp import sim
+from manidp.sim.rollout import run_episode
+from manidp.sim.tasks.water_pouring import (
+    BOTTLE_HALF_LENGTH,
+    BOTTLE_INNER,
+    CUP_HALF_HEIGHT,
+    CUP_INNER,
+    IN_CUP_FRACTION,
+    N_SPHERES,
+    WaterPouring,
+    axis_rotation,
+)
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = sim.make("water_pouring")
+    yield e
+    e.close()
+
+
+def _local(data, body, points):
+    rot = data.xmat[body].reshape(3, 3)
+    return (points - data.xpos[body]) @ rot
+
+
+def test_spheres_start_in_the_bottle_and_the_hands_hold_the_objects(env):
+    obs, info = env.reset(seed=3)
+    task, d = env.task, env.data
+    assert obs["object_state"].shape == (10,) and obs["object_state"][9] == 0.0 and not info["success"]
+    assert task.info.difficulty[0] <= info["difficulty"] <= task.info.difficulty[1]
+    np.testing.assert_allclose(env.model.body_mass[task.sphere_bodies].sum(), info["difficulty"], rtol=1e-9)
+    local = _local(d, task.bottle_body, d.xpos[task.sphere_bodies])
+    assert (np.linalg.norm(local[:, :2], axis=1) < BOTTLE_INNER).all()
+    assert (np.abs(local[:, 2]) < BOTTLE_HALF_LENGTH).all()
+    # doing nothing for a second: the bottle rests on its stand, the spheres stay in it
+    home = obs["qpos"].copy()
+    for _ in range(10):
+        obs, _, _, _, info = env.step(home)
+    local = _local(d, task.bottle_body, d.xpos[task.sphere_bodies])
+    assert (np.linalg.norm(local[:, :2], axis=1) < BOTTLE_INNER).all() and not info["success"]
+    # the bottle and the cup are rigid parts of the hands: their poses follow the grippers exactly
+    for body, grip in ((task.bottle_body, "vx300s_right/gripper_link"), (task.cup_body, "vx300s_left/gripper_link")):
+        g = env.model.body(grip).id
+        rel = d.xmat[g].reshape(3, 3).T @ (d.xpos[body] - d.xpos[g])
+        np.testing.assert_allclose(rel, env.model.body_pos[body], atol=1e-9)
+
+
+def test_success_is_the_fraction_of_spheres_inside_the_cup(env):
+    env.reset(seed=4)
+    task, m, d = env.task, env.model, env.data
+    need = int(np.ceil(IN_CUP_FRACTION * N_SPHERES))
+    rot, centre = d.xmat[task.cup_body].reshape(3, 3), d.xpos[task.cup_body].copy()
+    for k in range(N_SPHERES):
+        angle = 2 * np.pi * k / N_SPHERES
+        inside = k < need
+        radial = 0.6 * CUP_INNER if inside else 2.0 * CUP_INNER
+        local = np.array([radial * np.cos(angle), radial * np.sin(angle), -0.5 * CUP_HALF_HEIGHT])
+        adr = task.sphere_qadr[k]
+        d.qpos[adr : adr + 3] = centre + rot @ local
+    mujoco.mj_kinematics(m, d)
+    assert task.success(m, d) and task.object_state(m, d)[9] == pytest.approx(need / N_SPHERES)
+    adr = task.sphere_qadr[0]  # one fewer inside: above the rim
+    d.qpos[adr : adr + 3] = centre + rot @ np.array([0.0, 0.0, 1.5 * CUP_HALF_HEIGHT])
+    mujoco.mj_kinematics(m, d)
+    assert not task.success(m, d)
+
+
+def test_axis_rotation_is_a_rotation_about_its_axis():
+    axis = np.array([0.0, -0.98, 0.2]) / np.linalg.norm([0.0, -0.98, 0.2])
+    r = axis_rotation(axis, 0.7)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(r @ axis, axis, atol=1e-12)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+    assert np.trace(r) == pytest.approx(1 + 2 * np.cos(0.7))
+
+
+def test_steep_posture_fails_through_the_torque_limits():
+    """Seed 10000: the level grip cannot lift the filled bottle; with tenfold torque limits it pours."""
+    seed, task = 10_000, "water_pouring"
+    weak = run_episode(sim.make(task), sim.make_expert(task, "incompatible", seed=seed), seed)
+    strong = run_episode(sim.make(task, torque_scale=10.0), sim.make_expert(task, "incompatible", seed=seed), seed)
+    assert not weak.success and weak.object_state[40, 5] < 0.25  # the bottle stayed down by its stand
+    assert strong.success and strong.object_state[40, 5] > 0.3
+
+
+def test_random_walk_of_the_setpoints_does_not_pour(env):
+    rng = np.random.default_rng(7)
+    obs, _ = env.reset(seed=10_007)
+    action = obs["qpos"].copy()
+    for _ in range(WaterPouring.info.episode_steps):
+        action = action + rng.normal(0.0, 0.05, 14)
+        action[[6, 13]] = np.clip(action[[6, 13]], 0.0, 1.0)
+        obs, _, _, _, info = env.step(action)
+    assert not info["success"] and obs["object_state"][9] < IN_CUP_FRACTION
