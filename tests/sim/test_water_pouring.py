@@ -47,7 +47,8 @@ def test_spheres_start_in_the_bottle_and_the_hands_hold_the_objects(env):
     local = _local(d, task.bottle_body, d.xpos[task.sphere_bodies])
     assert (np.linalg.norm(local[:, :2], axis=1) < BOTTLE_INNER).all() and not info["success"]
     # the bottle and the cup are rigid parts of the hands: their poses follow the grippers exactly
-    for body, grip in ((task.bottle_body, "vx300s_right/gripper_link"), (task.cup_body, "vx300s_left/gripper_link")):
+    holds = ((task.bottle_body, "vx300s_right/gripper_link"), (task.cup_body, "vx300s_left/gripper_link"))
+    for body, grip in holds:
         g = env.model.body(grip).id
         rel = d.xmat[g].reshape(3, 3).T @ (d.xpos[body] - d.xpos[g])
         np.testing.assert_allclose(rel, env.model.body_pos[body], atol=1e-9)
@@ -86,7 +87,8 @@ def test_steep_posture_fails_through_the_torque_limits():
     """Seed 10000: the level grip cannot lift the filled bottle; with tenfold torque limits it pours."""
     seed, task = 10_000, "water_pouring"
     weak = run_episode(sim.make(task), sim.make_expert(task, "incompatible", seed=seed), seed)
-    strong = run_episode(sim.make(task, torque_scale=10.0), sim.make_expert(task, "incompatible", seed=seed), seed)
+    strong_env = sim.make(task, torque_scale=10.0)
+    strong = run_episode(strong_env, sim.make_expert(task, "incompatible", seed=seed), seed)
     assert not weak.success and weak.object_state[40, 5] < 0.25  # the bottle stayed down by its stand
     assert strong.success and strong.object_state[40, 5] > 0.3
 

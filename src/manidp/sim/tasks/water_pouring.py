@@ -1,27 +1,35 @@
 """Water pouring (asymmetric, BRM): the left hand holds a cup, the right lifts a heavy bottle of spheres
 and pours them into it.
 
-Both objects are placed in the hands by the reset (bodies attached rigidly to the grippers, as the
-plate and the strip of the other asymmetric tasks; no grasp has to engage). The bottle is a heavy
-stoneware tube (inner radius 3.2 cm, 20 cm long, `BOTTLE_MASS` kg) closed at one end, lying along
-world y in the right hand (its axis along the gripper's y) with the mouth raised by 12 degrees, on a
-stand beside the cup; inside it `N_SPHERES` spheres of radius 1 cm whose total mass, the fill mass, is
-the hidden difficulty. The cup (inner radius 5 cm, 10 cm deep) hangs on the left pad's face.
+Both objects are placed in the hands by the reset: bodies attached rigidly to the grippers, like the
+plate and the strip of the other asymmetric tasks, so no grasp has to engage (opening a gripper
+releases nothing). The bottle is a heavy stoneware tube (octagonal, inner radius 3.2 cm, 20 cm long,
+`BOTTLE_MASS` = 10.5 kg) closed at one end, lying along world y in the right hand with its mouth
+raised by 12 degrees, on a stand beside the cup. Inside it are `N_SPHERES` = 12 spheres of radius
+1 cm, parcels of a viscous liquid: frictionless (condim 1, so three slide joints move them as a free
+joint would), with linear drag (terminal speed 0.49 m/s); their total mass, the fill mass, 1.8-3.2 kg,
+is the hidden difficulty. The cup (inner radius 5 cm, 10 cm deep) hangs on the left pad's face.
 
-The expert spins the bottle about its own axis (the posture: the gripper orbits the bottle, pitched
-down by 1.0-1.2 rad at the compatible end, level at the incompatible one; the bottle and its contents
-are the same whatever the spin), lifts it 23 cm off its stand with a commanded force (servo setpoints
-offset by Kp^-1 J^T f), carries it over the cup and tilts it mouth-down about the mouth; the spheres
-roll out and drop into the cup. Success: at least `IN_CUP_FRACTION` of the spheres inside the cup.
+The expert spins the bottle about its own axis while it rests on the stand (the posture: the gripper
+orbits the bottle, pitched down by 1.0-1.1 rad at the compatible end and level, 0-0.25 rad, at the
+incompatible one; the bottle and its contents are the same whatever the spin), lifts it 23 cm with a
+commanded force (servo setpoints offset by Kp^-1 J^T f), carries it over the cup and tilts it
+mouth-down about the mouth (to 20 degrees below horizontal); the spheres slide out and drop into the
+cup. Success: at least `IN_CUP_FRACTION` (10 of the 12) of the spheres inside the cup.
 
-Why posture decides: the lift is a vertical force at the end-effector, and the right arm's elbow
-(59 N m) carries it over the horizontal distance from the elbow to the load, about 0.53 m with a
-level gripper (a supportable load of about 110 N at the elbow's limit) and 0.36 m with the gripper
-pitched down by 1.2 rad (about 165 N); the bottle with its fill weighs 125-140 N. So the level
-("incompatible") grip cannot lift the bottle off its stand and pours the spheres onto the stand and
-the table; with the torque limits raised tenfold it lifts and pours as well as the pitched grip.
-The capacity TCI measures the vertical force capacity of the relative (BRM) ellipsoid, which the
-left arm's part (the same in both postures) and the right arm's part (posture-dependent) make up.
+Why posture decides: the lift is a vertical force at the bottle's centre, and the right arm's elbow
+(59 N m) carries it over the horizontal distance from the elbow to the load. With the gripper level
+that lever is about 0.53 m, so the elbow's limit supports about 110-114 N (lift, carry and pour poses);
+pitched down by 1.0-1.1 rad, 147-167 N. The filled bottle weighs 121-134 N: the level
+("incompatible") grip cannot lift it off its stand, tilts it there and spills the spheres onto the
+table; with the torque limits raised tenfold it lifts and pours like the pitched grip. The capacity TCI
+measures the vertical force capacity of the relative (BRM) ellipsoid against the mean weight; that
+ellipsoid also spends the left arm's torque budget (the same in both postures), which narrows its
+contrast between the postures (about 66 N against 58 N once lifted) well below the right arm's own
+(about 155 N against 110 N).
+
+The objects are rigid parts of the hands, so the model turns off the noslip pass that friction-held
+grasps need (`noslip_iterations` = 0): with it an episode costs several times more.
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ import torch
 
 from manidp.robot import DualArm
 from manidp.sim.ik import place_hand, solve_ik
-from manidp.sim.scene import ARM_KP, OBJECT_BIT, PAD_RADIUS, TABLE_TOP_Z
+from manidp.sim.scene import ARM_KP, OBJECT_BIT, PAD_RADIUS
 from manidp.sim.tasks.base import Task, TaskInfo
 
 GRAVITY = 9.81
@@ -143,9 +151,7 @@ class WaterPouring(Task):
         )
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, BOTTLE_IN_GRIP.reshape(-1))
-        bottle = right.add_body(
-            name="bottle", pos=right_site + np.array([GRIP_OFFSET, 0.0, 0.0]), quat=quat
-        )
+        bottle = right.add_body(name="bottle", pos=right_site + np.array([GRIP_OFFSET, 0.0, 0.0]), quat=quat)
         bottle.mass, bottle.ipos, bottle.explicitinertial = BOTTLE_MASS, [0, 0, 0], True
         r2, l2 = BOTTLE_OUTER**2, (2 * BOTTLE_HALF_LENGTH) ** 2
         bottle.inertia = BOTTLE_MASS * np.array([(3 * r2 + l2) / 12, (3 * r2 + l2) / 12, r2 / 2])
