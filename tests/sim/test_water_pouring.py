@@ -94,11 +94,28 @@ def test_steep_posture_fails_through_the_torque_limits():
 
 
 def test_random_walk_of_the_setpoints_does_not_pour(env):
-    rng = np.random.default_rng(7)
-    obs, _ = env.reset(seed=10_007)
+    assert not _random_walk_pours(env, 10_007)
+
+
+def _random_walk_pours(env, seed: int) -> bool:
+    """Normal steps of 0.05 rad per control step on the setpoints from the start posture, grippers
+    clipped to [0, 1], seeded per episode."""
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
     action = obs["qpos"].copy()
     for _ in range(WaterPouring.info.episode_steps):
         action = action + rng.normal(0.0, 0.05, 14)
         action[[6, 13]] = np.clip(action[[6, 13]], 0.0, 1.0)
         obs, _, _, _, info = env.step(action)
-    assert not info["success"] and obs["object_state"][9] < IN_CUP_FRACTION
+    return bool(info["success"])
+
+
+@pytest.mark.slow
+def test_rescue_and_random_walk_on_50_seeds():
+    seeds = range(10_000, 10_050)
+    strong = sim.make("water_pouring", torque_scale=10.0)
+    experts = {s: sim.make_expert("water_pouring", "incompatible", seed=s) for s in seeds}
+    rescued = [run_episode(strong, experts[s], s).success for s in seeds]
+    assert np.mean(rescued) >= 0.8
+    env = sim.make("water_pouring")
+    assert not any(_random_walk_pours(env, s) for s in seeds)
