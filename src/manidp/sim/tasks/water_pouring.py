@@ -26,7 +26,10 @@ table; with the torque limits raised tenfold it lifts and pours like the pitched
 measures the vertical force capacity of the relative (BRM) ellipsoid against the mean weight; that
 ellipsoid also spends the left arm's torque budget (the same in both postures), which narrows its
 contrast between the postures (about 66 N against 58 N once lifted) well below the right arm's own
-(about 155 N against 110 N).
+(about 155 N against 110 N). Measured on 10 seeds per posture: success 1.0 for s <= 0.3 (pitch >= 0.93
+rad), 0.5 at s = 0.4 (0.78 rad) and 0 for s >= 0.5 (<= 0.63 rad); the compatible expert's elbow
+touches its limit only briefly (pushing the commanded 150 N while the bottle still rests on the
+stand), the incompatible one's shoulder, elbow, forearm roll and wrist angle all saturate.
 
 The objects are rigid parts of the hands, so the model turns off the noslip pass that friction-held
 grasps need (`noslip_iterations` = 0): with it an episode costs several times more.
