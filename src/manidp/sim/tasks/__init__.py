@@ -3,15 +3,29 @@ success test, randomisation and episode length."""
 
 from manidp.sim.tasks.base import Task, TaskInfo
 from manidp.sim.tasks.box_lifting import BoxLifting
+from manidp.sim.tasks.charger_plugging import ChargerPlugging
 from manidp.sim.tasks.plate_wiping import PlateWiping
 from manidp.sim.tasks.plug_removal import PlugRemoval
 from manidp.sim.tasks.towel_hanging import TowelHanging
+from manidp.sim.tasks.water_pouring import WaterPouring
 
 TASKS: dict[str, type[Task]] = {
     "box_lifting": BoxLifting,
+    "towel_hanging": TowelHanging,
     "plate_wiping": PlateWiping,
     "plug_removal": PlugRemoval,
-    "towel_hanging": TowelHanging,
+    "water_pouring": WaterPouring,
+    "charger_plugging": ChargerPlugging,
 }
 
-__all__ = ["TASKS", "BoxLifting", "PlateWiping", "PlugRemoval", "Task", "TaskInfo", "TowelHanging"]
+__all__ = [
+    "TASKS",
+    "BoxLifting",
+    "ChargerPlugging",
+    "PlateWiping",
+    "PlugRemoval",
+    "Task",
+    "TaskInfo",
+    "TowelHanging",
+    "WaterPouring",
+]
