@@ -14,6 +14,7 @@ GYM_IDS = {
     "box_lifting": "manidp/BoxLifting-v0",
     "plate_wiping": "manidp/PlateWiping-v0",
     "plug_removal": "manidp/PlugRemoval-v0",
+    "charger_plugging": "manidp/ChargerPlugging-v0",
 }
 for _task, _id in GYM_IDS.items():
     if _id not in gym.registry:
