@@ -6,7 +6,7 @@ import pytest
 
 from manidp.sim.validate import ValidationConfig, validate_task
 
-TASKS = ["box_lifting", "plug_removal", "plate_wiping"]
+TASKS = ["box_lifting", "plug_removal", "plate_wiping", "charger_plugging"]
 
 
 def _check(result: dict, compatible: float, incompatible: float) -> None:
@@ -14,7 +14,8 @@ def _check(result: dict, compatible: float, incompatible: float) -> None:
     assert result["incompatible"] <= incompatible
     assert result["idle"] == 0.0
     assert result["replay_agreement"] >= 0.9
-    # the posture's capacity TCI separates the experts clearly (about 1.0 / 0.77, 0.65 / 0.44, 1.0 / 0.79)
+    # the posture's capacity TCI separates the experts clearly (about 1.0 / 0.77, 0.65 / 0.44, 1.0 / 0.79,
+    # 0.67 / 0.44)
     assert result["tci"]["compatible"] >= result["tci"]["incompatible"] + 0.1
 
 

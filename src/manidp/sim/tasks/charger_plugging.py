@@ -1,14 +1,15 @@
 """Charger plugging (asymmetric, BRM): the left hand holds a socket, the right pushes a charger into it.
 
-The socket (a 16 x 6 x 6 cm block with a 16 mm square bore, 5 cm deep, its mouth facing the right
+The socket (a 16 x 6 x 6 cm block with a 14 mm square bore, 5 cm deep, its mouth facing the right
 arm) is held rigidly by the left gripper, the bore along the left gripper's x axis. The charger
 hangs from a pin between the right gripper's fingers from the start (it is part of the hand, so no
 grasp can engage by accident): it pivots freely about the finger axis and its weight keeps its
 8 mm prong level whatever the hand's pitch. The tight fit is a sleeve on a slide joint along the
 bore with friction loss, the hidden difficulty (450-550 N of insertion friction). It engages, a
 weld of the charger to the sleeve at their pose of that moment, only when the prong's tip sits in
-the mouth (within 3 mm of the bore's axis and 0-2 cm inside, prong within 0.15 rad of the bore's
-axis) moving slowly relative to it (under 6 cm/s): only a deliberate, aligned push inserts it.
+the bore (within 3 mm of its axis, as the bore's walls allow, and 0-5 cm inside the mouth, the prong
+within 0.15 rad of the bore's axis) moving slowly relative to it (under 6 cm/s); then the prong
+stops colliding with the walls. Only a deliberate, aligned push inserts it.
 Success: the fit pushed 2.5 cm in.
 
 Posture: the expert brings the socket onto the line between the arms' first joints, hangs the
@@ -35,20 +36,25 @@ from manidp.sim.tasks.left_hold import HeldByLeftHand
 from manidp.sim.tasks.welds import weld_at_current_pose
 
 SOCKET_HALF = np.array([0.08, 0.03, 0.03])  # m, the socket block (x along the bore)
-BORE_HALF = 0.008  # m, half width of the square bore
-BORE_DEPTH = 0.05  # m
 PRONG_HALF = np.array([0.025, 0.004, 0.004])  # m
+# engagement of the fit: tip in the mouth, aligned, slow
+ENGAGE_LATERAL = 0.003  # m
+ENGAGE_AXIAL = (0.0, 0.05)  # m inside the mouth: anywhere in the bore
+ENGAGE_ANGLE = 0.15  # rad
+ENGAGE_SPEED = 0.06  # m/s
+NEAR_MOUTH = 0.03  # m: beyond this distance of the tip from the mouth nothing can engage
+# half width of the square bore: a prong can enter it only within ENGAGE_LATERAL of its axis
+BORE_HALF = PRONG_HALF[1] + ENGAGE_LATERAL
+BORE_DEPTH = ENGAGE_AXIAL[1]  # m
+# stiff contacts for the socket and the charger: MuJoCo's default ones let a prong pressed on the
+# socket's face with 500 N sink 1 cm into it and slip into the bore
+CONTACT_SOLREF = (0.004, 1.0)
+CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
 HOUSING_HALF = np.array([0.02, 0.02, 0.025])  # m
 PRONG_DROP = 0.06  # m: the prong's axis hangs this far below the pin
 PRONG_TIP = HOUSING_HALF[0] + 2 * PRONG_HALF[0]  # m: the tip's distance in front of the pin
 DEPTH = 0.025  # m of fit travel for success
 FIT_TRAVEL = 0.04  # m, the sleeve's range
-# engagement of the fit: tip in the mouth, aligned, slow
-ENGAGE_LATERAL = 0.003  # m
-ENGAGE_AXIAL = (0.0, 0.02)  # m inside the mouth
-ENGAGE_ANGLE = 0.15  # rad
-ENGAGE_SPEED = 0.06  # m/s
-NEAR_MOUTH = 0.03  # m: beyond this distance of the tip from the mouth nothing can engage
 SOCKET_MASS = 0.25  # kg
 CHARGER_MASS = 0.18  # kg
 FIT_FRICTION = 500.0  # N, the fit's friction in the compiled model (each episode draws its own)
@@ -136,6 +142,8 @@ class ChargerPlugging(HeldByLeftHand, Task):
                 rgba=[0.95, 0.95, 0.9, 1],
                 contype=OBJECT_BIT,
                 conaffinity=OBJECT_BIT,
+                solref=CONTACT_SOLREF,
+                solimp=CONTACT_SOLIMP,
             )
         # the scene's compiler takes no inertia from geoms of added bodies: set it explicitly
         socket.mass, socket.ipos, socket.explicitinertial = SOCKET_MASS, [0, 0, 0], True
@@ -176,6 +184,8 @@ class ChargerPlugging(HeldByLeftHand, Task):
                 rgba=[0.15, 0.15, 0.15, 1] if name != "prong" else [0.8, 0.7, 0.3, 1],
                 contype=OBJECT_BIT if collides else 0,
                 conaffinity=OBJECT_BIT if collides else 0,
+                solref=CONTACT_SOLREF,
+                solimp=CONTACT_SOLIMP,
             )
         charger.add_site(name="charger_tip", pos=[PRONG_TIP, 0, -PRONG_DROP], size=[0.003, 0, 0])
         # the charger is part of the right hand: it never collides with the hand's own pad
