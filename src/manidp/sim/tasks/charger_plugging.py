@@ -1,25 +1,29 @@
 """Charger plugging (asymmetric, BRM): the left hand holds a socket, the right pushes a charger into it.
 
-The socket (a 16 x 6 x 6 cm block with a 14 mm square bore, 5 cm deep, its mouth facing the right
-arm) is held rigidly by the left gripper, the bore along the left gripper's x axis. The charger
-hangs from a pin between the right gripper's fingers from the start (it is part of the hand, so no
-grasp can engage by accident): it pivots freely about the finger axis and its weight keeps its
-8 mm prong level whatever the hand's pitch. The tight fit is a sleeve on a slide joint along the
-bore with friction loss, the hidden difficulty (450-550 N of insertion friction). It engages, a
-weld of the charger to the sleeve at their pose of that moment, only when the prong's tip sits in
-the bore (within 3 mm of its axis, as the bore's walls allow, and 0-5 cm inside the mouth, the prong
-within 0.15 rad of the bore's axis) moving slowly relative to it (under 6 cm/s); then the prong
-stops colliding with the walls. Only a deliberate, aligned push inserts it.
-Success: the fit pushed 2.5 cm in.
+The socket (a 16 x 6 x 6 cm block, 0.25 kg, with a 14 mm square bore 5 cm deep, its mouth facing
+the right arm) is held rigidly by the left gripper, the bore along the left gripper's x axis. The
+charger (0.18 kg, an 8 mm square prong 5 cm long) hangs from the start from a pin between the right
+gripper's fingers, so it needs no grasp that could engage by accident: while the gripper is open
+it pivots freely about the finger axis and its weight keeps the prong level whatever the hand's
+pitch; closing the gripper (opening commanded below 0.25, the pin turning slower than 1 rad/s)
+locks the pin at its angle, opening it (above 0.5) frees it again. The tight fit is a sleeve on a
+slide joint along the bore with friction loss, the hidden difficulty (450-550 N). It engages, a
+weld of the charger to the sleeve at their pose of that moment, only when the prong's tip is in the
+bore (within 3 mm of its axis, as the bore's walls allow, 0-5 cm inside the mouth, the prong within
+0.15 rad of the axis) and moves slowly relative to it (under 6 cm/s); then the prong stops
+colliding with the walls. A prong pressed on the socket's face beside the bore never engages: only
+a deliberate, aligned push inserts it. Success: the fit pushed 2.5 cm in.
 
 Posture: the expert brings the socket onto the line between the arms' first joints, hangs the
-prong in front of the mouth, enters it and pushes, commanding the push as a force through its
-position servos (setpoint offset Kp^-1 J^T f) while the left arm holds against it. The push along
-the insertion axis is what the right arm's pitch changes: with a level right gripper its
-torque-limited force capacity toward the left arm is about 400 N, with a steep one (1.0-1.4 rad)
-about 200 N, and the relative (BRM) capacity along the bore's axis in the left end-effector frame
-falls from about 330 N to 185 N. With the arm torque limits raised tenfold the steep expert
-inserts the charger too.
+prong 4 cm in front of the mouth, enters it, closes the gripper and pushes, commanding the push as
+a force through its position servos (setpoint offset Kp^-1 J^T f) while the left arm holds
+against it. The right gripper's pitch sets the right arm's torque-limited force capacity toward the
+left arm: measured at the pre-push posture (seed 10002), about 480 N with a level gripper (pitch
+-0.05 to 0.12 rad) and 200-225 N with a steep one (1.0-1.4 rad); the relative (BRM) capacity along
+the bore's axis in the left end-effector frame falls from about 310 N to 180-195 N. The expert
+overcomes about 620-650 N of friction when level and 350-400 N when steep (there the right
+shoulder and wrist-angle servos sit at their torque limits), so the 450-550 N fit separates the
+two; with the arm torque limits raised tenfold the steep expert inserts the charger too.
 """
 
 from __future__ import annotations
