@@ -233,7 +233,7 @@ CASES = [
         ),
         "config.json holds a bad policy config",
     ),
-    ("eval-missing-policy", lambda f, t: _eval(t / "nowhere", t), "nowhere is not a policy folder"),
+    ("eval-missing-policy", lambda f, t: _eval(t / "nowhere", t), "nowhere has no config.json"),
     (
         "eval-dp-guidance-on-no-profile",
         lambda f, t: [*_eval(f / "dp/policy", t), "--guidance", "on"],

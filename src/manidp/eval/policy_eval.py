@@ -305,11 +305,20 @@ def _check_folder(out: Path, identity: dict[str, Any], have_records: bool) -> No
     stored = read_json(path, "evaluation config")
     diff = [k for k in identity if stored.get(k) != identity[k]]
     if diff:
-        detail = "; ".join(f"{k}: {stored.get(k)!r} there, {identity[k]!r} now" for k in diff)
+        detail = "; ".join(_difference(k, stored.get(k), identity[k]) for k in diff)
         raise InvalidInputError(
             f"{out} holds an evaluation with another configuration ({detail}); refusing to mix them in "
             "one episodes.jsonl: use another output folder (or delete that one)"
         )
+
+
+def _difference(key: str, there: Any, now: Any) -> str:
+    """'key: A there, B now'; for two dicts only their differing entries (long hashes cut)."""
+    if isinstance(there, dict) and isinstance(now, dict):
+        cut = lambda v: v[:12] + "..." if isinstance(v, str) and len(v) > 16 else v  # noqa: E731
+        subs = sorted(k for k in {*there, *now} if there.get(k) != now.get(k))
+        return "; ".join(f"{key}.{k}: {cut(there.get(k))!r} there, {cut(now.get(k))!r} now" for k in subs)
+    return f"{key}: {there!r} there, {now!r} now"
 
 
 def _std(values: list[float]) -> float | None:

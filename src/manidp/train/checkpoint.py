@@ -152,7 +152,8 @@ def load_optimizer_state(path: Path) -> dict[str, Any]:
     try:
         state = torch.load(path, weights_only=True)
     except (RuntimeError, EOFError, OSError, pickle.UnpicklingError) as err:
-        raise FileFormatError(f"{path} is not a readable optimizer state ({err})") from err
+        reason = str(err).split(". ")[0]  # torch's first sentence; the rest is advice
+        raise FileFormatError(f"{path} is not a readable optimizer state ({reason})") from err
     if not isinstance(state, dict) or "state" not in state or "param_groups" not in state:
         raise FileFormatError(f"{path} is not an optimizer state (no 'state' / 'param_groups')")
     return state

@@ -156,8 +156,9 @@ def _load_checkpoint(
         )
     ema.shadow_params = [shadow[k].clone() for k in keys]
     ema.optimization_step = int(state["ema_optimization_step"])
+    optimizer_state = ckpt_io.load_optimizer_state(folder / "optimizer.pt")
     try:
-        optimizer.load_state_dict(ckpt_io.load_optimizer_state(folder / "optimizer.pt"))
+        optimizer.load_state_dict(optimizer_state)
         scheduler.load_state_dict(state["scheduler"])
     except (ValueError, KeyError, TypeError) as err:
         raise FileFormatError(

@@ -246,8 +246,6 @@ class DiffusionPolicy(nn.Module):
 def read_policy_metadata(folder: str | Path, expected: str | None = None) -> dict[str, Any]:
     """config.json of a policy folder, checked for the files every policy folder has."""
     folder = Path(folder)
-    if not folder.is_dir():
-        raise FileFormatError(f"{folder} is not a policy folder (no such folder)")
     for name in (CONFIG_FILE, WEIGHTS_FILE):
         if not (folder / name).exists():
             raise FileFormatError(f"{folder} has no {name}; expected a folder written by save_pretrained")
