@@ -237,7 +237,7 @@ CASES = [
     (
         "eval-dp-guidance-on-no-profile",
         lambda f, t: [*_eval(f / "dp/policy", t), "--guidance", "on"],
-        "is a DP folder: guidance 'on' needs a profile",
+        "is a DP folder: guidance 'on' needs profile=",
     ),
     (
         "eval-dp-scale-without-guidance",

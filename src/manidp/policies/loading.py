@@ -64,7 +64,7 @@ def load_policy(
         return policy
     if model is None:
         raise InvalidInputError(
-            f"{folder} is a DP folder: guidance 'on' needs a profile (--profile, an SPD-GMR profile JSON)"
+            f"{folder} is a DP folder: guidance 'on' needs profile= (--profile, an SPD-GMR profile JSON)"
         )
     robot = robot or model.metadata.get("robot")
     if robot is None:
