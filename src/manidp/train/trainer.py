@@ -156,8 +156,9 @@ def _load_checkpoint(
         )
     if ema is not None:
         _load_ema(folder, state, policy, ema)
+    optimizer_state = ckpt_io.load_optimizer_state(folder / "optimizer.pt")
     try:
-        optimizer.load_state_dict(ckpt_io.load_optimizer_state(folder / "optimizer.pt"))
+        optimizer.load_state_dict(optimizer_state)
         scheduler.load_state_dict(state["scheduler"])
     except (ValueError, KeyError, TypeError) as err:
         raise FileFormatError(
