@@ -43,3 +43,38 @@ def test_console_script_runs():
         [sys.executable, "-m", "manidp.cli", "--version"], capture_output=True, text=True, check=True
     )
     assert out.stdout.startswith("manidp ")
+
+
+def test_convert_round_trip_and_train_gmr(tmp_path):
+    import h5py
+    import numpy as np
+
+    from manidp.cli import main
+    from manidp.data import synthetic_joint_trajectory
+    from manidp.data.episodes import write_episode
+    from manidp.robot import DualArm
+
+    home = DualArm.aloha().home.numpy()
+    for k in range(3):
+        q = synthetic_joint_trajectory(home, steps=20, seed=k)
+        write_episode(tmp_path / "d" / f"episode_{k:04d}.hdf5", q, action=q + 0.01, attrs={"task": "demo"})
+    assert (
+        main(["convert", "--data", str(tmp_path / "d"), "--to", "lerobot", "--out", str(tmp_path / "lr")])
+        == 0
+    )
+    assert (
+        main(["convert", "--data", str(tmp_path / "lr"), "--to", "hdf5", "--out", str(tmp_path / "back")])
+        == 0
+    )
+    for k in range(3):
+        with (
+            h5py.File(tmp_path / "d" / f"episode_{k:04d}.hdf5") as a,
+            h5py.File(tmp_path / "back" / f"episode_{k:04d}.hdf5") as b,
+        ):
+            assert np.array_equal(a["/observations/qpos"][:], b["/observations/qpos"][:])
+            assert np.array_equal(a["/action"][:], b["/action"][:])
+    assert (
+        main(["train", "--policy", "gmr", "--data", str(tmp_path / "back"), "--out", str(tmp_path / "g")])
+        == 0
+    )
+    assert (tmp_path / "g" / "policy" / "config.json").exists()

@@ -375,13 +375,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from manidp.train import TrainConfig, train
     from manidp.train.trainer import make_accelerator
 
+    if args.policy == "gmr":
+        return _train_gmr(args)
     manidp = _manidp_parts(args) if args.policy == "manidp" else None  # checked before any step
     overrides = {}
     if args.down_dims:
         overrides["down_dims"] = tuple(args.down_dims)
     if args.cameras:
         overrides["cameras"] = tuple(args.cameras)
+    if args.policy == "act" and args.lr is not None:
+        overrides["optimizer_lr"] = args.lr  # ACT's own optimiser preset takes the peak rate
     cfg = TrainConfig(
+        policy="act" if args.policy == "act" else "dp",
         data=args.data,
         out=args.out,
         preset=args.preset,
@@ -393,7 +398,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
         log_every=args.log_every,
         warmup_steps=args.warmup_steps,
-        lr=args.lr,
+        lr=1e-4 if args.lr is None else args.lr,
         policy_overrides=overrides,
     )
     accelerator = make_accelerator()
@@ -408,10 +413,81 @@ def _cmd_train(args: argparse.Namespace) -> int:
         ManiDPPolicy.from_diffusion(policy, profile, robot, guidance).save_pretrained(args.out / "policy")
     print(
         f"trained {cfg.steps} steps in {time.perf_counter() - start:.0f} s on {accelerator.num_processes} "
-        f"process(es); {'ManiDP' if args.policy == 'manidp' else 'DP'} policy (EMA weights) in "
+        f"process(es); {args.policy.upper() if args.policy != 'manidp' else 'ManiDP'} policy in "
         f"{args.out}/policy, metrics in {args.out}/metrics.jsonl"
     )
     return 0
+
+
+def _train_gmr(args: argparse.Namespace) -> int:
+    """`train --policy gmr`: fit the GMM-GMR baseline (seconds; no network, no checkpoint)."""
+    from manidp.policies.gmr import fit_gmr_policy
+
+    start = time.perf_counter()
+    policy = fit_gmr_policy(args.data, None if args.components == 0 else args.components, out=args.out)
+    print(
+        f"fitted GMM-GMR with K = {policy.gmm.n_components} in {time.perf_counter() - start:.1f} s; "
+        f"policy in {args.out}/policy, fit summary in {args.out}/fit_summary.json"
+    )
+    return 0
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import logging
+
+    from manidp.deploy.server import PolicyServer, ServerConfig
+    from manidp.policies.loading import load_policy
+    from manidp.policies.safety import SafetyLimits
+    from manidp.robot.dual_arm import DualArm
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    policy = load_policy(args.policy)
+    robot = args.robot or getattr(policy, "robot", None)
+    if robot is None:
+        raise InvalidInputError("--robot is needed for the safety limits (the policy folder names none)")
+    limits = SafetyLimits.for_robot(robot, max_step=None if args.max_step == 0 else args.max_step)
+    config = ServerConfig(host=args.host, port=args.port, robot=robot, seed=args.seed)
+    server = PolicyServer(policy, limits, config)
+    seconds = server.warm_up(DualArm.named(robot).home.numpy())
+    print(
+        f"serving {policy.name} from {args.policy} on tcp://{args.host}:{server.port} (robot {robot}, "
+        f"max step {limits.max_step} rad; warm-up {seconds:.1f} s); Ctrl-C stops",
+        flush=True,
+    )
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        server.stop()
+    return 0
+
+
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from manidp.data.formats import load_recorded
+    from manidp.data.lerobot import write_lerobot_v3
+
+    episodes = load_recorded(args.data, args.format, cameras=None)
+    if args.to == "lerobot":
+        write_lerobot_v3(episodes, args.out, task=args.task, robot_type=args.robot)
+    else:
+        for i, e in enumerate(episodes):
+            _write_native(e, args.out / f"episode_{i:04d}.hdf5")
+    print(f"converted {len(episodes)} episodes of {args.data} to {args.to} in {args.out}")
+    return 0
+
+
+def _write_native(e, path: Path) -> None:
+    """One recorded episode as a native HDF5 episode (qpos, qvel, action and what else it has)."""
+    from manidp.data.episodes import write_episode
+
+    extra = {"/observations/object_state": e.object_state}
+    if e.bme is not None:
+        extra["/observations/bme"] = e.bme
+    if e.effort is not None:
+        extra["/observations/effort"] = e.effort
+    for cam, frames in e.images.items():
+        extra[f"/observations/images/{cam}"] = frames
+    attrs = {k: v for k, v in e.attrs.items() if isinstance(v, str | int | float | bool)}
+    write_episode(path, e.qpos, qvel=e.qvel, action=e.action, fps=e.fps, attrs=attrs, extra=extra)
 
 
 def _manidp_parts(args: argparse.Namespace):
@@ -697,6 +773,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser(
+        "serve",
+        help="serve a policy to a robot's control loop (ZeroMQ + msgpack; manidp.client.PolicyClient)",
+        description="One client at a time; every action passes the robot's joint limits, a maximum "
+        "joint step per control period and NaN rejection, and the reply says which applied.",
+    )
+    p.add_argument("--policy", type=Path, required=True, help="policy folder (DP, ManiDP, ACT or GMR)")
+    p.add_argument(
+        "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
+    )
+    p.add_argument(
+        "--port", type=nonnegative_int, default=8765, help="TCP port (default 8765; 0 picks a free one)"
+    )
+    p.add_argument(
+        "--robot", choices=ROBOTS, default=None, help="robot of the safety limits (default: the policy's)"
+    )
+    p.add_argument(
+        "--max-step",
+        type=nonnegative_float,
+        default=0.17,
+        help="largest arm joint change per control period, rad (default 0.17; 0 turns it off)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="sampling seed of each episode (default 0)")
+    p.set_defaults(func=_cmd_serve)
+
+    p = sub.add_parser(
+        "convert",
+        help="convert episodes between HDF5 (native / ALOHA) and LeRobot v3.0",
+        description="Reads any format manidp reads (detected, or --format) and writes a LeRobot v3.0 "
+        "dataset (--to lerobot) or native HDF5 episodes (--to hdf5); state and action are lossless.",
+    )
+    p.add_argument("--data", type=Path, required=True, help="folder of HDF5 episodes or a LeRobot dataset")
+    p.add_argument(
+        "--format", choices=["hdf5", "lerobot"], default=None, help="input format (default: detected)"
+    )
+    p.add_argument("--to", choices=["lerobot", "hdf5"], required=True, help="output format")
+    p.add_argument("--task", default=None, help="task description for LeRobot (default: the episodes')")
+    p.add_argument("--robot", default=None, help="robot_type recorded in LeRobot's info.json")
+    p.add_argument("--out", type=Path, required=True, help="output folder (must not exist for lerobot)")
+    p.set_defaults(func=_cmd_convert)
+
+    p = sub.add_parser(
         "render",
         help="replay a recorded episode with a camera and write an mp4",
         description="Replays the actions of an episode recorded by `manidp demos` from its seed.",
@@ -720,8 +837,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policy",
         default="dp",
-        choices=["dp", "manidp"],
-        help="dp, or manidp: the same training, saved with --profile and guidance settings (default dp)",
+        choices=["dp", "manidp", "act", "gmr"],
+        help="dp; manidp (the same training, saved with --profile and guidance settings); act (the "
+        "CVAE action-chunking transformer); gmr (the classical GMM-GMR, fitted in seconds) (default dp)",
+    )
+    p.add_argument(
+        "--components", type=int, default=5, help="gmr: Gaussian components (default 5; 0 chooses by BIC)"
     )
     p.add_argument("--profile", type=Path, default=None, help="SPD-GMR profile JSON (for --policy manidp)")
     p.add_argument(
@@ -747,7 +868,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=128,
         help="global batch size, split over processes (default 128)",
     )
-    p.add_argument("--lr", type=positive_float, default=1e-4, help="peak learning rate (default 1e-4)")
+    p.add_argument(
+        "--lr",
+        type=positive_float,
+        default=None,
+        help="peak learning rate (default 1e-4; act: its preset 1e-5)",
+    )
     p.add_argument("--warmup-steps", type=nonnegative_int, default=500, help="LR warm-up steps (default 500)")
     p.add_argument(
         "--checkpoint-every", type=positive_int, default=500, help="steps between checkpoints (default 500)"
