@@ -25,8 +25,8 @@ test-slow: venv
 	$(PY) -m pytest -m slow
 
 lint: venv
-	$(VENV)/bin/ruff check src tests benchmarks
-	$(VENV)/bin/ruff format --check src tests benchmarks
+	$(VENV)/bin/ruff check src tests benchmarks examples
+	$(VENV)/bin/ruff format --check src tests benchmarks examples
 
 demo: venv
 	$(VENV)/bin/manidp demo --out runs/demo

@@ -466,6 +466,8 @@ def _cmd_convert(args: argparse.Namespace) -> int:
     from manidp.data.lerobot import write_lerobot_v3
 
     episodes = load_recorded(args.data, args.format, cameras=None)
+    if args.fps is not None:
+        episodes = [e.downsample(args.fps) for e in episodes]
     if args.to == "lerobot":
         write_lerobot_v3(episodes, args.out, task=args.task, robot_type=args.robot)
     else:
@@ -808,6 +810,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--format", choices=["hdf5", "lerobot"], default=None, help="input format (default: detected)"
     )
     p.add_argument("--to", choices=["lerobot", "hdf5"], required=True, help="output format")
+    p.add_argument(
+        "--fps", type=positive_float, default=None, help="downsample to this rate, e.g. 10 (default: keep)"
+    )
     p.add_argument("--task", default=None, help="task description for LeRobot (default: the episodes')")
     p.add_argument("--robot", default=None, help="robot_type recorded in LeRobot's info.json")
     p.add_argument("--out", type=Path, required=True, help="output folder (must not exist for lerobot)")

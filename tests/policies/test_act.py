@@ -11,7 +11,7 @@ from safetensors.torch import load_file
 
 from manidp.data import synthetic_joint_trajectory, write_episode
 from manidp.data.dataset import EpisodeWindows, load_episode
-from manidp.errors import FileFormatError, ShapeError, ResumeError
+from manidp.errors import FileFormatError, ResumeError, ShapeError
 from manidp.policies import POLICIES, load_policy, policy_classes
 from manidp.policies.act import ACTConfig, ACTPolicy, TemporalEnsembler, kl_divergence
 from manidp.policies.diffusion import DiffusionConfig, DiffusionPolicy

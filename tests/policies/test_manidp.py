@@ -63,7 +63,7 @@ def test_save_load_round_trip_and_load_policy_switches(dataset, profile, tmp_pat
     on = load_policy(dp_folder, guidance="on", profile=tmp_path / "profile.json")
     assert isinstance(on, ManiDPPolicy) and on.robot == "aloha"
     assert load_policy(dp_folder).name == "dp"
-    with pytest.raises(ValueError, match="needs (a )?profile"):
+    with pytest.raises(ValueError, match=r"needs (a )?profile"):
         load_policy(dp_folder, guidance="on")
     with pytest.raises(ValueError, match="need guidance"):
         load_policy(dp_folder, scale=3.0)
