@@ -61,15 +61,17 @@ def _normalizers(home: np.ndarray) -> dict[str, MinMaxNormalizer]:
     }
 
 
-def _training_batch(q: np.ndarray, seed: int = 1) -> dict[str, torch.Tensor]:
+def _training_batch(
+    q: np.ndarray, seed: int = 1, n_obs: int = N_OBS, horizon: int = HORIZON
+) -> dict[str, torch.Tensor]:
     """A batch of 64 windows in the layout of `manidp.data.EpisodeWindows`."""
     g = torch.Generator().manual_seed(seed)
-    base = torch.as_tensor(q[:HORIZON], dtype=torch.float32)
+    base = torch.as_tensor(q[:horizon], dtype=torch.float32)
     return {
-        "obs/qpos": base[None, :N_OBS] + 0.05 * torch.randn(BATCH, N_OBS, 14, generator=g),
-        "obs/bme_log": torch.randn(BATCH, N_OBS, 6, generator=g) - 2.0,
-        "obs/object_state": 0.3 * torch.randn(BATCH, N_OBS, OBJECT_DIM, generator=g),
-        "action": base[None] + 0.05 * torch.randn(BATCH, HORIZON, 14, generator=g),
+        "obs/qpos": base[None, :n_obs] + 0.05 * torch.randn(BATCH, n_obs, 14, generator=g),
+        "obs/bme_log": torch.randn(BATCH, n_obs, 6, generator=g) - 2.0,
+        "obs/object_state": 0.3 * torch.randn(BATCH, n_obs, OBJECT_DIM, generator=g),
+        "action": base[None] + 0.05 * torch.randn(BATCH, horizon, 14, generator=g),
     }
 
 
@@ -127,8 +129,40 @@ def manidp(preset: str) -> Subject:
     return Subject(policy, _gradient_step(policy, _training_batch(q)), _observation(arm, q))
 
 
-# name -> builder; ACT and GMM-GMR join as two more small functions of the same shape
-METHODS: dict[str, Callable[[str], Subject]] = {"dp": dp, "manidp": manidp}
+def act(preset: str) -> Subject:
+    from manidp.policies.act import ACTConfig, ACTPolicy
+
+    arm, home, q = _arm_and_data()
+    torch.manual_seed(0)
+    config = ACTConfig.preset(preset, obs_dims={"qpos": 14, "bme_log": 6, "object_state": OBJECT_DIM})
+    policy = ACTPolicy(config, _normalizers(home))
+    window = config.window_kwargs()
+    batch = _training_batch(q, n_obs=window["n_obs_steps"], horizon=window["horizon"])
+    return Subject(policy, _gradient_step(policy, batch), _observation(arm, q))
+
+
+def gmr(preset: str) -> Subject:
+    """GMM-GMR is fitted by EM (no gradient step); its fit time is in fit_summary.json."""
+    from manidp.policies.gmr import fit_gmr_policy
+
+    arm, _, q = _arm_and_data()
+    demos = [q + 0.01 * k for k in range(5)]
+    return Subject(fit_gmr_policy(demos, 5), None, _observation(arm, q))
+
+
+METHODS: dict[str, Callable[[str], Subject]] = {"dp": dp, "manidp": manidp, "act": act, "gmr": gmr}
+
+
+def _steps_per_chunk(policy) -> int:
+    """Calls of the control loop per sampled chunk (GMR looks its trajectory up: 8, as DP)."""
+    return getattr(policy.config, "n_action_steps", 8)
+
+
+def _parameters(policy) -> int:
+    """Trainable weights, or the mixture's numbers for GMM-GMR."""
+    if hasattr(policy, "model"):
+        return sum(p.numel() for p in policy.model.parameters())
+    return sum(int(v.numel()) for v in policy.gmm.state_tensors().values())
 
 
 def _timed(fn: Callable[[], None]) -> tuple[float, float]:
@@ -158,7 +192,7 @@ def main() -> None:
     def control_loop(s: Subject) -> None:
         s.policy.reset()
         gen = torch.Generator().manual_seed(0)
-        for _ in range(s.policy.config.n_action_steps):
+        for _ in range(_steps_per_chunk(s.policy)):
             s.policy.select_action(s.observation, gen)
 
     for s in subjects.values():  # warm-up: oneDNN primitives, the compiled guidance kernel
@@ -175,7 +209,7 @@ def main() -> None:
             if s.train_step is not None:
                 times[name]["train"].append(_timed(s.train_step))
             times[name]["select"].append(_timed(lambda s=s: select(s)))
-            n = s.policy.config.n_action_steps
+            n = _steps_per_chunk(s.policy)
             times[name]["loop"].append(tuple(v / n for v in _timed(lambda s=s: control_loop(s))))
 
     def med(v: list[tuple[float, float]], clock: int = 0) -> float | None:
@@ -188,7 +222,7 @@ def main() -> None:
         "repeats": args.repeats,
         "methods": {
             name: {
-                "parameters": sum(p.numel() for p in subjects[name].policy.model.parameters()),
+                "parameters": _parameters(subjects[name].policy),
                 "train_step_ms": med(t["train"]),
                 "train_step_thread_ms": med(t["train"], 1),
                 "select_action_chunk_ms": med(t["select"]),
