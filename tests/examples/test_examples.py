@@ -83,3 +83,21 @@ def test_serve_and_act(aloha_folder, tmp_path):
     DiffusionPolicy(tiny, DiffusionPolicy.fit_normalizers(data)).save_pretrained(tmp_path / "policy")
     out = run("serve_and_act.py", "--policy", str(tmp_path / "policy"), "--steps", "10")
     assert out.startswith("10 actions from dp over localhost")
+
+
+def test_train_a_policy(aloha_folder, tmp_path):
+    out = run(
+        "train_policy.py",
+        "--data",
+        str(aloha_folder),
+        "--out",
+        str(tmp_path / "t"),
+        "--steps",
+        "4",
+        "--batch-size",
+        "8",
+        "--down-dims",
+        "8,16",
+    )
+    assert out.startswith("trained dp for 4 steps")
+    assert (tmp_path / "t" / "train" / "policy" / "model.safetensors").exists()
