@@ -3,15 +3,15 @@ the `lerobot` package.
 
     meta/info.json         codebase_version, fps, features {key: {dtype, shape, names}}, data_path,
                            video_path, chunks_size
-    v3.0: data/chunk-XXX/file-YYY.parquet           many episodes per file (rows carry
+    v3.0: data/chunk-CCC/file-FFF.parquet           many episodes per file (rows carry
                                                     episode_index and the global index)
-          meta/episodes/chunk-XXX/file-YYY.parquet  per episode: data/chunk_index, data/file_index,
+          meta/episodes/chunk-CCC/file-FFF.parquet  per episode: data/chunk_index, data/file_index,
                                                     dataset_from_index, dataset_to_index, and per
                                                     camera videos/<key>/{chunk_index, file_index,
                                                     from_timestamp, to_timestamp}
-          videos/<key>/chunk-XXX/file-YYY.mp4       episodes one after another
-    v2.1: data/chunk-XXX/episode_NNNNNN.parquet, meta/episodes.jsonl, meta/tasks.jsonl,
-          videos/chunk-XXX/<key>/episode_NNNNNN.mp4
+          videos/<key>/chunk-CCC/file-FFF.mp4       episodes one after another
+    v2.1: data/chunk-CCC/episode_NNNNNN.parquet, meta/episodes.jsonl, meta/tasks.jsonl,
+          videos/chunk-CCC/<key>/episode_NNNNNN.mp4
 
 Keys used here: observation.state (qpos), action, observation.velocity (qvel), observation.effort,
 observation.object_state and observation.bme (this package's, 9 values row-major), and the cameras
