@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from manidp.sim.scene import FINGER_RANGE
+from manidp.sim.tasks.welds import weld_at_current_pose
 
 CLOSED_BELOW = 0.25  # gripper opening (0 closed .. 1 open) under which a touching gripper grasps
 OPEN_ABOVE = 0.5  # opening above which it lets go
@@ -114,12 +115,4 @@ class WeldGrasp:
             return
         if self.relative_speed(model, data) >= self.max_speed:
             return
-        # weld at the current relative pose, so engaging the grasp moves nothing
-        r1, r2 = data.xmat[self.grip].reshape(3, 3), data.xmat[self.body].reshape(3, 3)
-        rel_quat = np.zeros(4)
-        mujoco.mju_mat2Quat(rel_quat, (r1.T @ r2).reshape(-1))
-        model.eq_data[self.weld, 0:3] = 0.0
-        model.eq_data[self.weld, 3:6] = r1.T @ (data.xpos[self.body] - data.xpos[self.grip])
-        model.eq_data[self.weld, 6:10] = rel_quat
-        model.eq_data[self.weld, 10] = 1.0
-        data.eq_active[self.weld] = 1
+        weld_at_current_pose(model, data, self.weld)  # engaging the grasp moves nothing
