@@ -349,7 +349,7 @@ CASES = [
     (
         "train-data-missing",
         lambda f, t: _train(f, t, t / "nodata", None),
-        "nodata is not a folder of .hdf5 episodes",
+        "nodata does not exist",
     ),
     ("train-out-is-a-file", lambda f, t: _train(f, t, None, f / "a_file"), "a_file is a file, not a folder"),
     ("train-out-under-a-file", lambda f, t: _train(f, t, None, f / "a_file" / "run"), "a_file/run"),
@@ -425,14 +425,15 @@ def test_the_table_is_large():
 
 
 def test_a_bug_still_shows_its_traceback(monkeypatch, tmp_path):
-    import manidp.cli as cli
+    import manidp.cli
+    import manidp.cli.analysis
 
     def broken(args):
         raise TypeError("a bug")
 
-    monkeypatch.setattr(cli, "_cmd_synth_episode", broken)
+    monkeypatch.setattr(manidp.cli.analysis, "_cmd_synth_episode", broken)
     with pytest.raises(TypeError, match="a bug"):
-        cli.main(["synth-episode", "--out", str(tmp_path / "e.hdf5")])
+        manidp.cli.main(["synth-episode", "--out", str(tmp_path / "e.hdf5")])
 
 
 def test_no_work_is_done_before_a_late_check(files, tmp_path, capsys):

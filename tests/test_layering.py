@@ -49,7 +49,7 @@ def test_layers_import_only_lower_layers():
         rel = path.relative_to(root)
         layer = rel.parts[0].removesuffix(".py")
         if layer not in ALLOWED:
-            continue  # cli.py and the package root may import everything
+            continue  # the cli package and the package root may import everything
         bad = _imports(path) - ALLOWED[layer] - {layer}
         if bad:
             violations.append(f"{rel} imports {sorted(bad)}")

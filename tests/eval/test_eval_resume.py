@@ -11,7 +11,7 @@ from argparse import Namespace
 import pytest
 import torch
 
-from manidp.cli import _policy_source
+from manidp.cli.evaluation import _policy_source
 from manidp.errors import InvalidInputError
 from manidp.eval import policy_eval
 from manidp.eval.policy_eval import EvalConfig, evaluate_policy, load_records

@@ -23,7 +23,9 @@ FORMATS = ("hdf5", "lerobot")
 def detect_format(path: str | Path) -> str:
     path = Path(path)
     if not path.exists():
-        raise FileFormatError(f"no data at {path}")
+        raise FileFormatError(
+            f"{path} does not exist: expected a folder of .hdf5 episodes or a LeRobot dataset"
+        )
     if path.is_dir() and is_lerobot_dataset(path):
         return "lerobot"
     if path.is_file() and path.suffix in (".hdf5", ".h5"):
@@ -41,6 +43,23 @@ def hdf5_files(folder: Path, required: bool = True) -> list[Path]:
     if required and not files:
         raise FileFormatError(f"no .hdf5 episodes in {folder}")
     return files
+
+
+def hdf5_at_policy_rate(folder: str | Path, policy_fps: float = POLICY_FPS) -> bool:
+    """Whether every episode file of `folder` says (its `fps` attribute) it was recorded at the
+    policy rate: the native episodes `manidp demos` writes. ALOHA / X-Trainer recorders write no
+    `fps` (they record at 50 Hz), so their folders answer False."""
+    import h5py
+
+    files = hdf5_files(Path(folder))
+    try:
+        for f in files:
+            with h5py.File(f, "r") as h:
+                if float(h.attrs.get("fps", -1.0)) != policy_fps:
+                    return False
+    except OSError as err:
+        raise FileFormatError(f"{f} is not a readable HDF5 file ({err})") from err
+    return True
 
 
 def load_recorded(

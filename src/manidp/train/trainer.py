@@ -37,10 +37,19 @@ from diffusers.optimization import get_scheduler
 from diffusers.training_utils import EMAModel
 from tqdm.auto import tqdm
 
-from manidp.data.dataset import EpisodeWindows, check_widths, episode_files, load_episode, split_episodes
+from manidp.data.dataset import (
+    Episode,
+    EpisodeWindows,
+    check_widths,
+    episode_files,
+    load_episode,
+    split_episodes,
+)
+from manidp.data.formats import FORMATS, detect_format, hdf5_at_policy_rate, load_training_episodes
 from manidp.errors import FileFormatError, InvalidInputError, ResumeError
 from manidp.policies.registry import policy_classes
 from manidp.train import checkpoint as ckpt_io
+from manidp.train.tracking import Tracker, check_tracker
 from manidp.utils.io import prepare_output_dir, write_json_atomic
 
 
@@ -65,6 +74,8 @@ class TrainConfig:
     robot: str | None = None  # to compute BMEs for files that lack them
     kind: str = "bam"
     policy_overrides: dict[str, Any] = field(default_factory=dict)
+    data_format: str | None = None  # "hdf5" or "lerobot"; None: detected (manidp.data.formats)
+    log: str | None = None  # also log to "tensorboard" or "wandb" (offline), beside metrics.jsonl
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -89,6 +100,11 @@ class TrainConfig:
         policy_classes(self.policy)  # a known policy name
         if self.kind not in ("bam", "brm"):
             raise InvalidInputError(f"kind must be 'bam' or 'brm', got {self.kind!r}")
+        if self.data_format not in (None, *FORMATS):
+            raise InvalidInputError(
+                f"data_format must be one of {list(FORMATS)} or None, got {self.data_format!r}"
+            )
+        check_tracker(self.log)
 
 
 def _batch(dataset: EpisodeWindows, size: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
@@ -230,14 +246,25 @@ def _prepare_out(cfg: TrainConfig, resume: bool, overwrite: bool, main: bool) ->
 def _datasets(cfg: TrainConfig, policy_cfg: Any) -> tuple[EpisodeWindows, EpisodeWindows | None]:
     """Training and validation windows; every episode (validation ones too) is checked when read
     (finite, bounded, SPD BMEs) and for the widths of the first one and the policy's actions."""
-    train_files, val_files = split_episodes(episode_files(cfg.data), cfg.val_fraction, cfg.seed)
-    load = lambda files: [  # noqa: E731
-        load_episode(f, robot=cfg.robot, kind=cfg.kind, cameras=policy_cfg.cameras) for f in files
-    ]
-    train_eps, val_eps = load(train_files), load(val_files)
+    episodes = _read_episodes(cfg, tuple(policy_cfg.cameras))
+    train_idx, val_idx = split_episodes(list(range(len(episodes))), cfg.val_fraction, cfg.seed)
+    train_eps, val_eps = [episodes[i] for i in train_idx], [episodes[i] for i in val_idx]
     check_widths(train_eps + val_eps, policy_cfg.action_dim)
     kw = policy_cfg.window_kwargs()
     return EpisodeWindows(train_eps, **kw), (EpisodeWindows(val_eps, **kw) if val_eps else None)
+
+
+def _read_episodes(cfg: TrainConfig, cameras: tuple[str, ...]) -> list[Episode]:
+    """Every episode of `cfg.data` at the policy rate, in file order. Native episodes (HDF5 at 10 Hz,
+    as `manidp demos` and `manidp convert --to hdf5 --fps 10` write them) are read as they are;
+    ALOHA / X-Trainer recordings and LeRobot datasets go through their readers and are brought to
+    10 Hz (BMEs computed on `cfg.robot` where the files have none)."""
+    fmt = cfg.data_format or detect_format(cfg.data)
+    if fmt == "hdf5" and Path(cfg.data).is_dir() and hdf5_at_policy_rate(cfg.data):
+        return [
+            load_episode(f, robot=cfg.robot, kind=cfg.kind, cameras=cameras) for f in episode_files(cfg.data)
+        ]
+    return load_training_episodes(cfg.data, fmt, robot=cfg.robot, kind=cfg.kind, cameras=cameras)
 
 
 def _policy_config(cfg: TrainConfig, **fields: Any) -> Any:
@@ -326,6 +353,7 @@ def train(
     policy.model, optimizer = accelerator.prepare(net, optimizer)
     device = accelerator.device
     metrics = (out / ckpt_io.METRICS_FILE).open("a", encoding="utf-8") if main else None
+    tracker = Tracker(cfg.log, out, cfg.to_dict()) if (main and cfg.log) else None
     bar = tqdm(
         range(start, cfg.steps), initial=start, total=cfg.steps, desc="train", disable=not (progress and main)
     )
@@ -359,6 +387,8 @@ def train(
                 if metrics is not None:
                     metrics.write(json.dumps(row, allow_nan=False) + "\n")
                     metrics.flush()
+                if tracker is not None:
+                    tracker.log(row, done)
             if done % cfg.checkpoint_every == 0 or done == cfg.steps:
                 if main:
                     _save_checkpoint(ckpt, net, policy, ema, optimizer, scheduler, done, cfg)
@@ -366,6 +396,8 @@ def train(
     finally:
         if metrics is not None:
             metrics.close()
+        if tracker is not None:
+            tracker.close()
         bar.close()
     policy.model = net
     if world > 1:

@@ -1,0 +1,105 @@
+"""`eval`: closed-loop rollouts of a trained policy on fixed seeds."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from manidp.cli.args import (
+    nonnegative_float,
+    nonnegative_int,
+    positive_int,
+)
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from functools import partial
+
+    from manidp.eval import EvalConfig, evaluate_policy
+    from manidp.policies import load_policy
+
+    changes = {k: v for k, v in (("scale", args.scale), ("variant", args.variant)) if v is not None}
+    factory = partial(load_policy, args.policy, guidance=args.guidance, profile=args.profile, **changes)
+    probe = factory()  # fail here, with the folder's own error, before any episode runs
+    label = probe.name if not changes else f"{probe.name}-" + "-".join(f"{k}{v}" for k, v in changes.items())
+    cfg = EvalConfig(
+        policy_source=_policy_source(args),
+        task=args.task,
+        episodes=args.episodes,
+        out=args.out,
+        workers=args.workers,
+        video=args.video,
+        camera=args.camera,
+        cameras=tuple(probe.config.cameras),
+        image_size=tuple(probe.config.image_size),
+        label=label,
+    )
+    summary = evaluate_policy(factory, cfg)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    tci, dist = summary["tci_mean"], summary.get("bme_distance_mean")
+    print(
+        f"{label} on {args.task}: MSR {summary['msr']:.2f} over {summary['episodes']} episodes, "
+        f"TCI {tci:.3f} ± {summary['tci_std']:.3f}"
+        + (
+            f", BME distance to the profile {dist:.3f} ± {summary['bme_distance_std']:.3f}"
+            if dist is not None
+            else ""
+        )
+        + f"; episodes.jsonl and summary.json in {args.out}"
+    )
+    return 0
+
+
+def _policy_source(args: argparse.Namespace) -> dict[str, str | None]:
+    """What an evaluation's records depend on beyond the policy's name: fingerprints of the policy
+    folder's files and of the --profile file, and the guidance switch."""
+    from manidp.utils.io import files_fingerprint
+
+    files = sorted(p for p in Path(args.policy).iterdir() if p.is_file() and not p.name.startswith("."))
+    return {
+        "policy_files_sha256": files_fingerprint(files),
+        "profile_sha256": files_fingerprint([args.profile]) if args.profile is not None else None,
+        "guidance": args.guidance,
+    }
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add this group's commands to the `manidp` parser."""
+    p = sub.add_parser(
+        "eval",
+        help="roll a trained policy out on a task over fixed seeds (MSR, TCI, BME distance)",
+        description="Closed-loop rollouts on seeds 30000, 30001, ...: per-episode JSONL (resumable: "
+        "a rerun skips finished episodes), summary.json, summary.png and optional videos.",
+    )
+    p.add_argument("--task", required=True, help="task name (e.g. box_lifting)")
+    p.add_argument("--policy", type=Path, required=True, help="policy folder (DP or ManiDP, from train)")
+    p.add_argument(
+        "--guidance",
+        choices=["on", "off"],
+        default=None,
+        help="switch manipulability guidance (default: as saved; off = DP from the same weights)",
+    )
+    p.add_argument(
+        "--scale", type=nonnegative_float, default=None, help="guidance scale lambda >= 0 (default: as saved)"
+    )
+    p.add_argument("--variant", choices=["mean", "eps"], default=None, help="guidance form (default: saved)")
+    p.add_argument(
+        "--profile", type=Path, default=None, help="SPD-GMR profile JSON to guide a DP folder with"
+    )
+    p.add_argument("--episodes", type=positive_int, default=50, help="seeded episodes (default 50)")
+    p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default 1)")
+    p.add_argument(
+        "--video",
+        type=nonnegative_int,
+        nargs="?",
+        const=3,
+        default=0,
+        help="record the first N episodes (bare: 3)",
+    )
+    p.add_argument("--camera", default="angle", help="camera of the videos (default angle)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_cmd_eval)
