@@ -176,3 +176,45 @@ def test_force_capacity_puts_the_joint_torques_on_the_limits_ellipsoid(aloha):
         tau = jl[..., :3, :].mT @ (rho[:, k, None] * u[k])[..., None]  # tau = J^T f
         ones = torch.ones(3, dtype=torch.float64)
         assert torch.allclose(((tau.squeeze(-1) / tau_max) ** 2).sum(-1), ones, atol=1e-10)
+
+
+def _planar_two_link(q1: float, q2: float, l1: float = 0.3, l2: float = 0.25) -> torch.Tensor:
+    """Jacobian (2, 2) of a planar 2-link arm's tip, world frame, metres per radian."""
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    return torch.tensor(
+        [[-l1 * s1 - l2 * s12, -l2 * s12], [l1 * c1 + l2 * c12, l2 * c12]], dtype=torch.float64
+    )
+
+
+def test_capacity_margin_of_a_planar_two_link_arm_in_closed_form():
+    """Along u the guaranteed force is (u^T J T^-2 J^T u)^-1/2; at q2 = pi/2, q1 = 0 (l1 = 0.3,
+    l2 = 0.25) J^T x = (-l2, -l2) and J^T y = (l1, 0), so the force along x is
+    (l2^2 / t1^2 + l2^2 / t2^2)^-1/2 and along y t1 / l1."""
+    from manidp.manipulability import capacity_margin, capacity_tci, transmission_ratios
+
+    t1, t2 = 40.0, 15.0
+    j = _planar_two_link(0.0, math.pi / 2)
+    m_t = j @ torch.diag(torch.tensor([t1**-2, t2**-2], dtype=torch.float64)) @ j.T
+    u = torch.eye(2, dtype=torch.float64)
+    rho = transmission_ratios(m_t, m_t, u, ["force", "force"])
+    fx, fy = (0.25**2 / t1**2 + 0.25**2 / t2**2) ** -0.5, t1 / 0.3
+    assert torch.allclose(rho, torch.tensor([fx, fy], dtype=torch.float64))
+    # the margin is the weakest direction's ratio, uncapped; the capacity TCI caps it at 1
+    demand = torch.tensor([fx / 2.0, fy / 2.5], dtype=torch.float64)  # capacity 2x and 2.5x the demand
+    assert float(capacity_margin(rho, demand)) == pytest.approx(2.0)
+    assert float(capacity_tci(rho, demand)) == pytest.approx(1.0)
+    short = torch.tensor([fx * 2.0, fy / 2.5], dtype=torch.float64)  # x short by half
+    assert float(capacity_margin(rho, short)) == pytest.approx(0.5)
+    assert float(capacity_tci(rho, short)) == pytest.approx((0.5 + 1.0) / 2)
+    # a stretched arm (q2 -> 0) gains force along its reach (x) and loses it across (y): the
+    # margin, set by the weak direction, falls below 1 (J^T y = (l1 + l2, l2) cos-terms ~ 46 N)
+    stretched = _planar_two_link(0.0, 0.05)
+    m_s = stretched @ torch.diag(torch.tensor([t1**-2, t2**-2], dtype=torch.float64)) @ stretched.T
+    rho_s = transmission_ratios(m_s, m_s, u, ["force", "force"])
+    assert float(rho_s[0]) > float(rho[0])  # along the reach (x) it gains
+    assert float(rho_s[1]) < float(rho[1]) and float(capacity_margin(rho_s, demand)) < 1.0
+    batch = capacity_margin(torch.stack([rho, rho_s]), demand)
+    assert batch.shape == (2,) and float(batch[0]) == pytest.approx(2.0)
+    with pytest.raises(InvalidInputError, match="demands"):
+        capacity_margin(rho, [1.0])

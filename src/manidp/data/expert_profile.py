@@ -2,8 +2,18 @@
 
 The paper learns the profile from five demonstrations; by default we take the five episodes with
 the highest mean TCI (the most task-compatible postures). Each episode contributes its BMEs (BAM or
-BRM, computed from /observations/qpos with the named robot, or read from /observations/bme) at
-times t = step / fps seconds; an SPD-GMM is fitted to all (t, BME) pairs and regressed over time.
+BRM) at times t = step / fps seconds; an SPD-GMM is fitted to all (t, BME) pairs and regressed over
+time.
+
+Which configurations the BMEs describe (`source`):
+- "actions": the joint values of /action (the commanded servo setpoints), with the named robot's
+  kinematics. The guidance evaluates exactly these (the ellipsoids of the sampled actions), so a
+  profile of the actions describes the same quantity it is compared with.
+- "qpos": the measured joints /observations/qpos (computed with the robot, or /observations/bme as
+  stored). Where a task pushes, the setpoints are offset from the measured joints by Kp^-1 J^T f,
+  and action j reaches the joints only at step j + 1: `shift` = 1 assigns the BME of qpos at step
+  i + 1 to time i (the posture the action of step i leads to).
+`shift` = N in general assigns sample i + N to time i / fps (the last N steps are dropped).
 """
 
 from __future__ import annotations
@@ -21,6 +31,11 @@ from manidp.learning.spd_gmm import SPDGMM
 from manidp.manipulability.metrics import mra
 from manidp.robot.dual_arm import DualArm
 
+SOURCES = ("actions", "qpos")
+DEFAULT_SOURCE = "qpos"
+"""The profile source of `load_profile_demos` (and `manidp fit-bme --data`) when none is given."""
+DEFAULT_SHIFT = 0
+
 
 @dataclass
 class ProfileDemos:
@@ -32,6 +47,8 @@ class ProfileDemos:
     mean_tci: list[float | None]
     robot: str | None
     kind: str
+    source: str = "qpos"
+    shift: int = 0
 
     def flat(self) -> tuple[np.ndarray, np.ndarray]:
         return np.concatenate(self.t), np.concatenate(self.bme)
@@ -43,12 +60,16 @@ class ProfileDemos:
         return np.stack([pad(t) for t in self.t]), np.stack([pad(x) for x in self.bme])
 
 
-def _read(path: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, float]:
+def _read(path: Path, source: str = "qpos") -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, float]:
+    """(joints (T, 14) of `source`, stored BMEs or None, per-step TCI or None, fps) of one episode."""
+    key = "/action" if source == "actions" else "/observations/qpos"
     try:
         with h5py.File(path, "r") as f:
-            if "/observations/qpos" not in f:
-                raise FileFormatError(f"{path} lacks /observations/qpos (ALOHA layout expected)")
-            qpos = np.asarray(f["/observations/qpos"], dtype=np.float64)
+            if key not in f:
+                raise FileFormatError(f"{path} lacks {key} (ALOHA layout expected)")
+            qpos = np.asarray(f[key], dtype=np.float64)
+            if qpos.ndim != 2 or qpos.shape[1] != 14:
+                raise FileFormatError(f"{path}: {key} has shape {qpos.shape}; expected (T, 14)")
             bme = np.asarray(f["/observations/bme"], dtype=np.float64) if "/observations/bme" in f else None
             tci = np.asarray(f["/observations/tci"], dtype=np.float64) if "/observations/tci" in f else None
             fps = float(f.attrs.get("fps", 10.0))
@@ -83,22 +104,38 @@ def load_profile_demos(
     kind: str = "bam",
     select: str = "best-tci:5",
     episodes: list[str] | None = None,
+    source: str | None = None,
+    shift: int | None = None,
 ) -> ProfileDemos:
     """Read and select the demonstrations. `episodes` (file names or stems in `folder`) overrides
-    `select`. With `robot` the BMEs are computed from qpos (kind "bam" or "brm"); without, the
-    files' /observations/bme are used."""
+    `select`. `source` "actions" computes the BMEs (kind "bam" or "brm") of /action with `robot`
+    (required); "qpos" those of /observations/qpos with `robot`, or without it reads the files'
+    /observations/bme. `shift` N >= 0 puts the BME of step i + N at time i / fps. None takes
+    DEFAULT_SOURCE / DEFAULT_SHIFT."""
     if kind not in ("bam", "brm"):
         raise InvalidInputError(f"kind must be 'bam' or 'brm', got {kind!r}")
+    source = DEFAULT_SOURCE if source is None else source
+    shift = DEFAULT_SHIFT if shift is None else shift
+    if source not in SOURCES:
+        raise InvalidInputError(f"source must be one of {SOURCES}, got {source!r}")
+    if isinstance(shift, bool) or not isinstance(shift, int | np.integer) or shift < 0:
+        raise InvalidInputError(f"shift must be an integer >= 0 (control steps), got {shift!r}")
+    shift = int(shift)
+    if source == "actions" and robot is None:
+        raise InvalidInputError(
+            "source 'actions' computes the BMEs of /action with the robot's kinematics: pass robot= "
+            "(e.g. 'aloha'), or source='qpos' to use the stored /observations/bme"
+        )
     files = episode_files(folder)
     if episodes:
         by_name = {f.name: i for i, f in enumerate(files)} | {f.stem: i for i, f in enumerate(files)}
         unknown = [e for e in episodes if e not in by_name]
         if unknown:
             raise InvalidInputError(f"episodes {unknown} are not in {folder}")
-        rows = [_read(files[by_name[e]]) for e in episodes]
+        rows = [_read(files[by_name[e]], source) for e in episodes]
         chosen = [files[by_name[e]] for e in episodes]
     else:
-        rows_all = [_read(f) for f in files]
+        rows_all = [_read(f, source) for f in files]
         idx = select_episodes(files, select, [None if r[2] is None else float(r[2].mean()) for r in rows_all])
         rows, chosen = [rows_all[i] for i in idx], [files[i] for i in idx]
     arm = DualArm.named(robot) if robot is not None else None
@@ -109,10 +146,13 @@ def load_profile_demos(
             stored = (arm.bam(q) if kind == "bam" else arm.brm(q)).numpy()
         elif stored is None:
             raise FileFormatError(f"{path} has no /observations/bme; pass robot= to compute it from qpos")
+        if len(stored) <= shift:
+            raise FileFormatError(f"{path} has {len(stored)} steps; shift {shift} needs more than {shift}")
+        stored = stored[shift:]
         t.append(np.arange(len(stored)) / fps)
         bme.append(stored)
         tci.append(None if tci_steps is None else float(tci_steps.mean()))
-    return ProfileDemos(chosen, t, bme, tci, robot, kind)
+    return ProfileDemos(chosen, t, bme, tci, robot, kind, source, shift)
 
 
 def fit_expert_profile(demos: ProfileDemos, n_components: int = 5, reg: float = 1e-4) -> SPDGMM:
@@ -122,6 +162,8 @@ def fit_expert_profile(demos: ProfileDemos, n_components: int = 5, reg: float = 
     model.metadata = {
         "robot": demos.robot,
         "kind": demos.kind,
+        "source": demos.source,
+        "shift": demos.shift,
         "time_unit": "s",
         "episodes": [f.name for f in demos.files],
     }

@@ -17,12 +17,16 @@ Outputs in `cfg.out`:
 - `episodes.jsonl`: one JSON line per episode, appended (and flushed) as each one finishes:
   seed, success, tci (mean over steps), bme_distance (mean over steps of the squared
   affine-invariant distance between the environment's BME and the profile's GMR mean at
-  t = step / fps; null without a profile), difficulty, steps, wall_s. A rerun skips the seeds
+  t = step / fps; null without a profile), difficulty, steps, wall_s, and the task figures of
+  `manidp.eval.task_metrics` (push_steps, capacity_margin, capacity_margin_min, tci_normalized:
+  over the steps where the task pushes; bme_final, bme_desired: Mandel vectors of the last step's
+  BME and the profile's mean there, for Fig. 6). A rerun skips the seeds
   already there (resume); `eval_config.json` records what the lines were computed with, and a
   rerun with another task, seeds, sampling seed, policy (its name and `policy_source`: another
   folder or profile of the same name) or observation cameras is refused.
 - `summary.json` (atomic): MSR, TCI and bme_distance mean / std (over episodes, ddof 0),
-  MRA = mean over episodes of exp(-bme_distance), the task, the policy, the seeds.
+  MRA = mean over episodes of exp(-bme_distance), capacity_margin and tci_normalized mean / std
+  (over the episodes that pushed; their count), the task, the policy, the seeds.
 - `videos/episode_<seed>.mp4` for the first `cfg.video` episodes (only when they run).
 - `summary.png`: each episode's TCI (and bme_distance) against its hidden difficulty, coloured
   by success.
@@ -51,6 +55,7 @@ import torch
 from tqdm.auto import tqdm
 
 from manidp.errors import FileFormatError, InvalidInputError, ManidpError, ShapeError
+from manidp.eval.task_metrics import PUSH_EFFORT, EffortProbe, episode_task_metrics
 from manidp.sim.env import CONTROL_DT, BimanualEnv
 from manidp.sim.rollout import run_episode
 from manidp.sim.scene import CAMERAS
@@ -68,6 +73,15 @@ CONFIG_FILE = "eval_config.json"
 SUMMARY_FILE = "summary.json"
 CONFIG_FORMAT = "manidp.eval.policy_eval"
 RECORD_KEYS = ("seed", "success", "tci", "bme_distance", "difficulty", "steps", "wall_s")
+"""The keys every record has; records written since the task figures also carry TASK_KEYS."""
+TASK_KEYS = (
+    "push_steps",
+    "capacity_margin",
+    "capacity_margin_min",
+    "tci_normalized",
+    "bme_final",
+    "bme_desired",
+)
 
 
 @dataclass
@@ -81,6 +95,7 @@ class EvalConfig:
     sampling_seed: mixed with each episode's seed to seed the policy's torch.Generator.
     label: the policy's name in the outputs (default: its `name` attribute, else its class name);
     name variants of one policy apart (e.g. guidance scales) so that their folders are not mixed.
+    push_effort: the effort from which a step counts as pushing (`manidp.eval.task_metrics`).
     policy_source: what else identifies the policy (e.g. fingerprints of its files and profile, as
     `manidp eval` records): a resumed run must match it, so two policies of one name never share
     a folder.
@@ -99,6 +114,7 @@ class EvalConfig:
     plot: bool = True
     label: str | None = None
     policy_source: dict[str, Any] | None = None
+    push_effort: float = PUSH_EFFORT
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
@@ -123,10 +139,14 @@ class EvalConfig:
             raise InvalidInputError(f"unknown camera(s) {bad}; expected some of {list(CAMERAS)}")
         if min(self.image_size) < 1:
             raise InvalidInputError(f"image_size must be (height, width) > 0, got {self.image_size}")
+        if not (math.isfinite(self.push_effort) and 0.0 <= self.push_effort <= 1.0):
+            raise InvalidInputError(
+                f"push_effort must be in [0, 1] (of a joint limit), got {self.push_effort}"
+            )
 
     def identity(self, policy_name: str) -> dict[str, Any]:
         """What the records of a folder depend on; a resumed run must match it."""
-        return {
+        identity = {
             "format": CONFIG_FORMAT,
             "task": self.task,
             "episode_steps": TASKS[self.task].info.episode_steps,
@@ -137,6 +157,9 @@ class EvalConfig:
             "image_size": list(self.image_size) if self.cameras else None,
             "policy_source": self.policy_source,
         }
+        if self.push_effort != PUSH_EFFORT:  # only then, so folders written before it stay resumable
+            identity["push_effort"] = self.push_effort
+        return identity
 
 
 def episode_generator(seed: int, sampling_seed: int = 0) -> torch.Generator:
@@ -172,6 +195,7 @@ class EpisodeRunner:
         self.policy, self.cfg = _check_policy(policy), cfg
         self.name = cfg.label or policy_name(policy)
         self.env = BimanualEnv(cfg.task, cameras=cfg.cameras, image_size=cfg.image_size)
+        self.effort = EffortProbe(self.env)
         steps = self.env.task.info.episode_steps
         profile = getattr(policy, "profile", None)
         self.profile_means = None
@@ -192,10 +216,12 @@ class EpisodeRunner:
         cfg, env, policy = self.cfg, self.env, self.policy
         gen = episode_generator(seed, cfg.sampling_seed)
         frames: list[np.ndarray] = []
+        effort: list[float] = []  # at the observation before each action
         step = 0
 
         def act(obs: dict[str, Any]) -> np.ndarray:
             nonlocal step
+            effort.append(self.effort())
             if video:
                 frames.append(self._frame(obs))
             action = policy.select_action(obs, generator=gen)
@@ -230,6 +256,14 @@ class EpisodeRunner:
         tci = rec.mean_tci
         if not math.isfinite(tci):
             raise InvalidInputError(f"seed {seed}: the task compatibility index is not finite")
+        task = episode_task_metrics(
+            env,
+            rec.qpos,
+            rec.bme,
+            np.asarray(effort),
+            None if self.profile_means is None else self.profile_means[-1],
+            cfg.push_effort,
+        )
         return {
             "seed": int(seed),
             "success": bool(rec.success),
@@ -238,6 +272,7 @@ class EpisodeRunner:
             "difficulty": float(rec.difficulty),
             "steps": len(rec.action),
             "wall_s": round(wall, 4),
+            **task.to_record(),
         }
 
     def _frame(self, obs: dict[str, Any] | None) -> np.ndarray:
@@ -325,6 +360,10 @@ def _std(values: list[float]) -> float | None:
     return float(np.std(values)) if values else None
 
 
+def _mean(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
 def summarize(records: list[dict[str, Any]], task: str, policy: str, seeds: list[int]) -> dict[str, Any]:
     """Aggregate the records of `seeds` (all must be present)."""
     by_seed = {r["seed"]: r for r in records}
@@ -339,6 +378,11 @@ def summarize(records: list[dict[str, Any]], task: str, policy: str, seeds: list
     dist = [float(r["bme_distance"]) for r in rows if r["bme_distance"] is not None]
     if dist and len(dist) != len(rows):
         raise InvalidInputError("bme_distance is null for some episodes and not for others")
+    with_task = [r for r in rows if "capacity_margin" in r]  # records written before lack them
+    pushed = [r for r in with_task if r["capacity_margin"] is not None]
+    margin = [float(r["capacity_margin"]) for r in pushed]
+    margin_min = [float(r["capacity_margin_min"]) for r in pushed]
+    shape = [float(r["tci_normalized"]) for r in pushed]
     return {
         "task": task,
         "policy": policy,
@@ -350,6 +394,14 @@ def summarize(records: list[dict[str, Any]], task: str, policy: str, seeds: list
         "bme_distance_mean": float(np.mean(dist)) if dist else None,
         "bme_distance_std": _std(dist),
         "mra": float(np.mean(np.exp(-np.asarray(dist)))) if dist else None,
+        "capacity_margin_mean": _mean(margin),
+        "capacity_margin_std": _std(margin),
+        "capacity_margin_min_mean": _mean(margin_min),
+        "tci_normalized_mean": _mean(shape),
+        "tci_normalized_std": _std(shape),
+        "task_metric_episodes": len(with_task),
+        "pushing_episodes": len(pushed),
+        "push_steps_mean": _mean([float(r["push_steps"]) for r in with_task]),
         "difficulty_mean": float(np.mean([r["difficulty"] for r in rows])),
         "fps": FPS,
         "seeds": list(seeds),
@@ -360,6 +412,12 @@ def summarize(records: list[dict[str, Any]], task: str, policy: str, seeds: list
             "over the steps of an episode (null without a profile)",
             "mra": "mean over episodes of exp(-bme_distance): MRA of the rollouts against the policy's "
             "profile",
+            "capacity_margin": "min over the task directions of guaranteed capacity / demand (uncapped), "
+            "averaged over the steps where some arm joint works at >= push_effort of its limit, then "
+            "over the episodes that pushed (pushing_episodes of task_metric_episodes)",
+            "capacity_margin_min": "the same, the minimum over an episode's push steps",
+            "tci_normalized": "the paper's normalised (shape-only) TCI of the BME along the task "
+            "directions, averaged over the push steps, then over the episodes that pushed",
             "std": "population standard deviation over episodes (ddof 0)",
         },
     }
@@ -368,8 +426,8 @@ def summarize(records: list[dict[str, Any]], task: str, policy: str, seeds: list
 def plot_summary(
     records: list[dict[str, Any]], path: str | Path, title: str = "", difficulty_name: str = "difficulty"
 ) -> Path:
-    """Per-episode TCI (and bme_distance when present) against the hidden difficulty, coloured by
-    success."""
+    """Per-episode TCI (and bme_distance, capacity_margin when every episode has one) against the
+    hidden difficulty, coloured by success."""
     from manidp.viz.style import plt, save_figure
 
     diff = np.array([r["difficulty"] for r in records], dtype=float)
@@ -377,6 +435,8 @@ def plot_summary(
     panels = [("tci", "mean TCI")]
     if records and all(r["bme_distance"] is not None for r in records):
         panels.append(("bme_distance", "mean d²(BME, profile)"))
+    if records and all(r.get("capacity_margin") is not None for r in records):
+        panels.append(("capacity_margin", "capacity margin (push steps)"))
     fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
     for ax, (key, label) in zip(axes[0], panels, strict=True):
         y = np.array([r[key] for r in records], dtype=float)

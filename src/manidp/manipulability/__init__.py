@@ -7,7 +7,7 @@ are implemented next to the kinematics, in `manidp.robot.ellipsoids`, and re-exp
 
 from manidp.manipulability.cost import manipulability_cost, manipulability_cost_and_grad
 from manidp.manipulability.metrics import mra
-from manidp.manipulability.tci import capacity_tci, tci, transmission_ratios
+from manidp.manipulability.tci import capacity_margin, capacity_tci, tci, transmission_ratios
 from manidp.robot.ellipsoids import (
     bam,
     brm,
@@ -21,6 +21,7 @@ from manidp.robot.ellipsoids import (
 __all__ = [
     "bam",
     "brm",
+    "capacity_margin",
     "capacity_tci",
     "force_ellipsoid",
     "grasp_matrix",

@@ -15,6 +15,9 @@ ellipsoid's axes, not how much the arms can deliver along it.
 `capacity_tci`: demand coverage from the physical transmission ratios (force capacity under the
 joint torque limits, speed under the joint speed limits), sum_k w_k min(1, rho_k / d_k) for the
 task's demands d_k: what the simulated tasks report, since there the torque limits decide success.
+It saturates at 1 once every demand is covered, so it cannot tell a posture with twice the needed
+force from one with just enough: `capacity_margin`, min_k rho_k / d_k (uncapped), does (> 1: every
+demand covered with room to spare; < 1: some direction short by that factor).
 """
 
 from __future__ import annotations
@@ -75,6 +78,19 @@ def capacity_tci(ratios: Any, demands: Any, weights: Any | None = None) -> torch
         raise InvalidInputError(f"demands must be {rho.shape[-1]} positive values, got {d.tolist()}")
     w = _direction_weights(weights, d.shape[0])
     return ((rho / d).clamp(max=1.0) * w).sum(-1)
+
+
+def capacity_margin(ratios: Any, demands: Any) -> torch.Tensor:
+    """The worst direction's capacity over demand, min_k rho_k / d_k, uncapped: (..., k) -> (...).
+
+    ratios from `transmission_ratios` (N or m/s per direction), demands (k,) positive in the same
+    units. 1 means the weakest direction delivers exactly what the task needs there.
+    """
+    rho = as_float64(ratios, "ratios")
+    d = as_float64(demands, "demands")
+    if d.ndim != 1 or d.shape[0] != rho.shape[-1] or bool((d <= 0).any()):
+        raise InvalidInputError(f"demands must be {rho.shape[-1]} positive values, got {d.tolist()}")
+    return (rho / d).amin(-1)
 
 
 def _unit_directions(directions: Any, d: int, kinds: Sequence[str]) -> torch.Tensor:
