@@ -86,3 +86,42 @@ def test_cli_fit_bme_from_episodes_picks_the_highest_tci(tmp_path, folder, capsy
     assert summary["episodes"] == ["episode_0001.hdf5", "episode_0003.hdf5"]  # TCI 0.9 and 0.8
     assert 0.0 < summary["mra_mean"] <= 1.0 and (tmp_path / "p.png").exists()
     assert SPDGMM.load(out).metadata["kind"] == "brm"
+
+
+def test_profile_sources_actions_and_time_shift(tmp_path):
+    """source 'actions' gives the BMEs of /action, 'qpos' with shift N those of qpos[i + N] at time i;
+    the fitted profile's metadata names both."""
+    arm = DualArm.aloha()
+    q = synthetic_joint_trajectory(arm.home.numpy(), steps=24, seed=3)
+    action = np.roll(q, -1, axis=0)  # the setpoint of step i is reached at step i + 1
+    action[-1] = q[-1]
+    action[:, [1, 8]] += 0.05  # and held 0.05 rad beyond it at the shoulders (a push's servo offset)
+    write_episode(tmp_path / "episode_0000.hdf5", q, action=action)
+    bam = lambda x: arm.bam(torch.from_numpy(x)).numpy()  # noqa: E731
+    names = ["episode_0000"]
+    acts = load_profile_demos(tmp_path, "aloha", episodes=names, source="actions")
+    assert acts.source == "actions" and acts.shift == 0
+    assert np.allclose(acts.bme[0], bam(action)) and not np.allclose(acts.bme[0], bam(q))
+    shifted = load_profile_demos(tmp_path, "aloha", episodes=names, source="qpos", shift=2)
+    assert len(shifted.t[0]) == 22 and np.allclose(shifted.t[0], np.arange(22) * 0.1)
+    assert np.allclose(shifted.bme[0], bam(q)[2:])
+    plain = load_profile_demos(tmp_path, "aloha", episodes=names, source="qpos")
+    assert np.allclose(plain.bme[0], bam(q))
+    # the shift brings the measured BMEs toward the actions' (the roll), not all the way (the offset)
+    d_plain = np.abs(plain.bme[0][:-1] - acts.bme[0][:-1]).sum()
+    d_shift = np.abs(
+        load_profile_demos(tmp_path, "aloha", episodes=names, shift=1).bme[0] - acts.bme[0][:-1]
+    ).sum()
+    assert d_shift < d_plain
+    model = fit_expert_profile(acts, n_components=2)
+    assert model.metadata["source"] == "actions" and model.metadata["shift"] == 0
+    assert fit_expert_profile(shifted, n_components=2).metadata["shift"] == 2
+    with pytest.raises(InvalidInputError, match="robot"):
+        load_profile_demos(tmp_path, None, episodes=names, source="actions")
+    with pytest.raises(InvalidInputError, match="source"):
+        load_profile_demos(tmp_path, "aloha", episodes=names, source="setpoints")
+    for bad in (-1, 1.5, True):
+        with pytest.raises(InvalidInputError, match="shift"):
+            load_profile_demos(tmp_path, "aloha", episodes=names, shift=bad)
+    with pytest.raises(FileFormatError, match="shift"):
+        load_profile_demos(tmp_path, "aloha", episodes=names, shift=24)
