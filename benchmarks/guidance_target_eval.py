@@ -60,6 +60,21 @@ def make(dp: str, profile: str | None, yardstick: str, name: str, scale: float |
     return Measured(policy, SPDGMM.load(yardstick), name)
 
 
+def separation(records: list[dict], key: str) -> dict[str, float | None]:
+    """How well `key` tells successes from failures: its mean over each, and the AUC (probability
+    that a random success scores higher than a random failure; ties count half; 0.5 = no signal)."""
+    ok = [float(r[key]) for r in records if r["success"] and r.get(key) is not None]
+    bad = [float(r[key]) for r in records if not r["success"] and r.get(key) is not None]
+    if not ok or not bad:
+        return {"success_mean": _mean(ok), "failure_mean": _mean(bad), "auc": None}
+    wins = sum((a > b) + 0.5 * (a == b) for a in ok for b in bad)
+    return {"success_mean": _mean(ok), "failure_mean": _mean(bad), "auc": wins / (len(ok) * len(bad))}
+
+
+def _mean(v: list[float]) -> float | None:
+    return sum(v) / len(v) if v else None
+
+
 def _pm(mean_std: list[float | None]) -> str:
     m, s = mean_std
     return "n/a" if m is None else f"{m:.3f}±{s:.3f}"
@@ -121,10 +136,18 @@ def main() -> None:
         factory = functools.partial(make, args.dp, profile, str(profiles[YARDSTICK]), name, args.scale)
         summary = evaluate_policy(factory, cfg, progress=False)
         by_seed = {r["seed"]: r for r in load_records(cfg.out)}
-        results[name] = {"summary": summary, "success": [bool(by_seed[s]["success"]) for s in cfg.seeds]}
+        records = [by_seed[s] for s in cfg.seeds]
+        results[name] = {
+            "summary": summary,
+            "success": [bool(r["success"]) for r in records],
+            "records": records,
+        }
         print(f"{name}: MSR {summary['msr']:.2f}", flush=True)
 
     dp_success = results["dp"]["success"]
+    keys = ("tci", "capacity_margin", "capacity_margin_min", "tci_normalized", "bme_distance")
+    pooled = [rec for r in results.values() for rec in r["records"]]
+    separations = {k: separation(pooled, k) for k in keys}
     table = []
     for name, r in results.items():
         s = r["summary"]
@@ -138,6 +161,7 @@ def main() -> None:
             "capacity_margin_min": s["capacity_margin_min_mean"],
             "tci_normalized": [s["tci_normalized_mean"], s["tci_normalized_std"]],
             "pushing_episodes": s["pushing_episodes"],
+            "separation": {k: separation(r["records"], k) for k in keys},
         }
         table.append(row)
     write_json_atomic(
@@ -150,6 +174,7 @@ def main() -> None:
             "scale": args.scale,
             "profile_episodes": fits,
             "rows": table,
+            "separation_pooled": separations,
         },
     )
     print(f"\n{args.task}, seeds {args.seed_base}..{args.seed_base + args.episodes - 1}")
@@ -163,6 +188,10 @@ def main() -> None:
             f"{m['high']:.2f}]  {test:16s}  {row['d2_to_measured_profile']:.4f}  {row['tci_capacity']:.3f}  "
             f"{cm}  {tn}"
         )
+    print("\nsuccess vs failure over all runs' episodes (mean | mean, AUC):")
+    for k, v in separations.items():
+        if v["auc"] is not None:
+            print(f"  {k:20s} {v['success_mean']:.4f} | {v['failure_mean']:.4f}  AUC {v['auc']:.2f}")
     print(json.dumps({"written": str(args.out / "guidance_target.json")}))
 
 

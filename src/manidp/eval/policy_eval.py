@@ -397,6 +397,7 @@ def summarize(records: list[dict[str, Any]], task: str, policy: str, seeds: list
         "capacity_margin_mean": _mean(margin),
         "capacity_margin_std": _std(margin),
         "capacity_margin_min_mean": _mean(margin_min),
+        "capacity_margin_min_std": _std(margin_min),
         "tci_normalized_mean": _mean(shape),
         "tci_normalized_std": _std(shape),
         "task_metric_episodes": len(with_task),
