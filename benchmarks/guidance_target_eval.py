@@ -164,6 +164,12 @@ def main() -> None:
             "separation": {k: separation(r["records"], k) for k in keys},
         }
         table.append(row)
+    names = [n for n in results if n != "dp"]
+    pairs = {
+        f"{a} vs {b}": mcnemar_exact(results[a]["success"], results[b]["success"]).to_dict()
+        for i, a in enumerate(names)
+        for b in names[i + 1 :]
+    }
     write_json_atomic(
         args.out / "guidance_target.json",
         {
@@ -175,6 +181,7 @@ def main() -> None:
             "profile_episodes": fits,
             "rows": table,
             "separation_pooled": separations,
+            "targets_paired": pairs,
         },
     )
     print(f"\n{args.task}, seeds {args.seed_base}..{args.seed_base + args.episodes - 1}")
@@ -188,6 +195,8 @@ def main() -> None:
             f"{m['high']:.2f}]  {test:16s}  {row['d2_to_measured_profile']:.4f}  {row['tci_capacity']:.3f}  "
             f"{cm}  {tn}"
         )
+    for pair, t in pairs.items():
+        print(f"{pair}: +{t['only_a']}/-{t['only_b']} discordant, exact McNemar p = {t['p_value']:.3f}")
     print("\nsuccess vs failure over all runs' episodes (mean | mean, AUC):")
     for k, v in separations.items():
         if v["auc"] is not None:
