@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
 import torch
 
 from manidp.errors import ShapeError
@@ -51,17 +53,38 @@ def score_reproduction(x_demo: Any, reproduction: Any) -> ReproductionScore:
         raise ShapeError(
             f"reproduction {tuple(rep.shape)} does not match demonstrations {tuple(x_demo.shape)}"
         )
-    ok = is_spd(rep)
-    projected = torch.where(ok[..., None, None], rep, nearest_spd(rep, NON_SPD_REL_FLOOR))
-    per_demo = mra(x_demo, projected)
-    kept = [mra(x_demo[j, ok[j]], projected[j, ok[j]]) for j in range(x_demo.shape[0]) if bool(ok[j].any())]
-    on_spd = float(torch.stack(kept).mean()) if kept else None
-    values = per_demo.numpy()
+    return score_profiles(list(x_demo), list(rep))
+
+
+def score_profiles(x_demos: Sequence[Any], reproductions: Sequence[Any]) -> ReproductionScore:
+    """Demonstrations of any lengths: x_demos[j] (T_j, d, d) SPD, reproductions[j] (T_j, d, d) at
+    the same times (symmetric, not necessarily SPD). Scored as `score_reproduction`."""
+    if len(x_demos) != len(reproductions) or not x_demos:
+        raise ShapeError(
+            f"need one reproduction per demonstration (at least one), got {len(x_demos)} demonstrations "
+            f"and {len(reproductions)} reproductions"
+        )
+    per_demo, kept, bad, total = [], [], 0, 0
+    for j, (x, r) in enumerate(zip(x_demos, reproductions, strict=True)):
+        x, r = as_float64(x, f"demonstration {j}"), as_float64(r, f"reproduction {j}")
+        if x.ndim != 3 or r.shape != x.shape:
+            raise ShapeError(
+                f"demonstration {j} must be (T, d, d) and its reproduction the same shape, got "
+                f"{tuple(x.shape)} and {tuple(r.shape)}"
+            )
+        ok = is_spd(r)
+        projected = torch.where(ok[..., None, None], r, nearest_spd(r, NON_SPD_REL_FLOOR))
+        per_demo.append(float(mra(x, projected)))
+        if bool(ok.any()):
+            kept.append(float(mra(x[ok], projected[ok])))
+        bad += int((~ok).sum())
+        total += int(ok.numel())
+    values = np.asarray(per_demo)
     return ReproductionScore(
         mra_mean=float(values.mean()),
         mra_std=float(values.std()),
-        mra_per_demo=[float(v) for v in values],
-        non_spd_steps=int((~ok).sum()),
-        n_steps=int(ok.numel()),
-        mra_on_spd_steps=on_spd,
+        mra_per_demo=per_demo,
+        non_spd_steps=bad,
+        n_steps=total,
+        mra_on_spd_steps=float(np.mean(kept)) if kept else None,
     )

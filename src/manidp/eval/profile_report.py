@@ -15,11 +15,13 @@ from __future__ import annotations
 import csv
 import io
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from tqdm.auto import tqdm
 
 from manidp.data.bme_npz import BMEDemos, save_bme_npz
@@ -43,17 +45,29 @@ class ProfileBenchmarkConfig:
     plots: bool = True
 
 
+def fit_and_regress(
+    cls: type, n_components: int, t_fit: Any, x_fit: Any, t_queries: Sequence[Any]
+) -> tuple[Any, list[torch.Tensor], float]:
+    """Fit `cls(n_components)` (SPDGMM or EuclideanGMM) to t_fit (N,) s and x_fit (N, d, d), then
+    regress at each time vector of `t_queries` ((T_j,) each). Returns the model, the regressed
+    means (T_j, d, d) per query (Euclidean ones may leave the SPD cone) and the seconds taken."""
+    start = time.perf_counter()
+    model = cls(n_components).fit(t_fit, x_fit)
+    flat = np.concatenate([np.asarray(t, dtype=np.float64).reshape(-1) for t in t_queries])
+    times, inverse = np.unique(flat, return_inverse=True)  # regress each distinct time once
+    means, _ = model.regress(times)
+    means = torch.as_tensor(means, dtype=torch.float64)[torch.from_numpy(inverse)]
+    sizes = [int(np.asarray(t).size) for t in t_queries]
+    return model, list(torch.split(means, sizes)), time.perf_counter() - start
+
+
 def fit_profiles(demos: BMEDemos, n_components: int) -> dict[str, dict[str, Any]]:
     """Fit every method on the pooled demonstrations and reproduce at their time stamps."""
     t_all, x_all = demos.flat()
     out = {}
     for name, (_, cls) in METHODS.items():
-        start = time.perf_counter()
-        model = cls(n_components).fit(t_all, x_all)
-        times, inverse = np.unique(demos.t.reshape(-1), return_inverse=True)
-        means, _ = model.regress(times)
-        seconds = time.perf_counter() - start
-        reproduction = means[inverse].reshape(demos.X.shape)
+        model, reps, seconds = fit_and_regress(cls, n_components, t_all, x_all, list(demos.t))
+        reproduction = torch.stack(reps)
         out[name] = {
             "model": model,
             "reproduction": reproduction,
