@@ -1,0 +1,169 @@
+"""The report's pictures and video links, drawn from a bench's results dict and its eval folders.
+
+Per task (PNG files in the report folder, names `<figure>_<task>.png`):
+- fig5: the BME entries over time, demonstrations against SPD-GMR, GMM-GMR and the GMM centres
+  (from `table1.curves`);
+- fig4_cone / fig4_slices: one 2x2 block of the BMEs in the SPD cone, and the ellipsoid slices;
+- fig6: final against desired BMEs of DP and ManiDP, from the episode records in each method's
+  `eval_dir` (needs the record fields `final_bme` and `desired_bme`, 3x3 nested lists; without
+  them the figure is not drawn and the report says so);
+- sweep: MSR (with Wilson intervals) and TCI against the guidance scale (from `tuning`).
+Eval folders are only read, never written. Relative `eval_dir`s are taken from the report
+folder first, else from the working directory.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from manidp.bench.report_tables import task_name
+from manidp.eval.stats import wilson_interval
+from manidp.spd.riemann import distance_sq
+from manidp.viz.bme_profile import plot_bme_profile
+from manidp.viz.profiles import plot_ellipsoid_projections, plot_spd_cone
+from manidp.viz.scale_sweep import plot_scale_sweep
+
+FIG6_FIELDS = ("final_bme", "desired_bme")
+VIDEO_SUFFIXES = (".mp4", ".webm", ".gif")
+
+
+def resolve(path: str | None, out: Path) -> Path | None:
+    """An eval/policy folder named in results: absolute, or relative to the report folder, or to
+    the working directory."""
+    if not path:
+        return None
+    p = Path(path)
+    if p.is_absolute():
+        return p
+    return out / p if (out / p).exists() else p
+
+
+def read_records(eval_dir: Path) -> list[dict[str, Any]]:
+    """The complete JSON lines of eval_dir/episodes.jsonl (read only; a torn line is skipped)."""
+    path = eval_dir / "episodes.jsonl"
+    if not path.is_file():
+        return []
+    rows = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(rec, dict):
+            rows.append(rec)
+    return rows
+
+
+def first_video(eval_dir: Path | None) -> Path | None:
+    if eval_dir is None or not (eval_dir / "videos").is_dir():
+        return None
+    videos = sorted(p for p in (eval_dir / "videos").iterdir() if p.suffix in VIDEO_SUFFIXES)
+    return videos[0] if videos else None
+
+
+def _padded(demos: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """(D, T_max) times and (D, T_max, 3, 3) BMEs, shorter demonstrations held at their last step."""
+    n = max(len(d["t"]) for d in demos)
+    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], n - len(a), axis=0)])  # noqa: E731
+    t = np.stack([pad(np.asarray(d["t"], float)) for d in demos])
+    return t, np.stack([pad(np.asarray(d["bme"], float)) for d in demos])
+
+
+def representative_block(x: np.ndarray) -> tuple[int, int]:
+    """The 2x2 block (i, j) whose entries vary most over the demonstrations, relative to its size."""
+    best, score = (0, 1), -1.0
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        entries = np.stack([x[..., i, i], x[..., j, j], x[..., i, j]], -1).reshape(-1, 3)
+        s = float(entries.std(0).sum() / max(float((entries[:, 0] + entries[:, 1]).mean()), 1e-300))
+        if s > score:
+            best, score = (i, j), s
+    return best
+
+
+def profile_figures(task: str, curves: dict[str, Any], out: Path, kind: str) -> list[tuple[str, str]]:
+    """Fig. 5 and Fig. 4 pictures of one task's Table I curves; returns (file name, caption)."""
+    demos = curves["demos"]
+    t_q = np.asarray(curves["t"], float)
+    profiles = {name: np.asarray(v, float) for name, v in curves["profiles"].items()}
+    centres = (np.asarray(curves["centres"]["t"], float), np.asarray(curves["centres"]["bme"], float))
+    label = f"{task_name(task)} ({kind.upper()})"
+    pics = []
+    name = f"fig5_{task}.png"
+    plot_bme_profile(
+        [np.asarray(d["t"], float) for d in demos],
+        [np.asarray(d["bme"], float) for d in demos],
+        t_q,
+        profiles,
+        out / name,
+        centres=centres,
+        title=f"{label}: expert BME entries over time, {len(demos)} demonstrations",
+    )
+    caption = f"Fig. 5 (like the paper's): {label} BMEs of the demonstrations (grey), the SPD-GMR"
+    pics.append((name, caption + " and GMM-GMR profiles and the SPD-GMM centres"))
+    t_d, x_d = _padded(demos)
+    block = representative_block(x_d)
+    axes = "xyz"[block[0]] + "xyz"[block[1]]
+    name = f"fig4_cone_{task}.png"
+    plot_spd_cone(x_d, profiles, out / name, block=block, title=f"{label}: {axes} block in the SPD cone")
+    caption = f"Fig. 4 (like the paper's): the {axes} 2x2 block of every BME as a point of the SPD cone"
+    pics.append((name, caption + " (boundary surface); a curve leaving the cone is not an ellipsoid"))
+    name = f"fig4_slices_{task}.png"
+    plot_ellipsoid_projections(t_d, x_d, t_q, profiles, out / name, title=f"{label}: ellipsoid slices")
+    pics.append((name, f"{label}: xy, xz and yz slices of the BMEs along the task (demonstrations grey)"))
+    return pics
+
+
+def fig6_data(methods: dict[str, Any], out: Path) -> tuple[dict[str, Any] | None, str]:
+    """Final/desired BMEs of DP and ManiDP from their records, or None and the reason."""
+    data = {}
+    for m, label in (("dp", "DP"), ("manidp", "ManiDP")):
+        entry = methods.get(m)
+        if not entry:
+            return None, f"{label} was not run"
+        eval_dir = resolve(entry.get("eval_dir"), out)
+        records = read_records(eval_dir) if eval_dir else []
+        if not records:
+            return None, f"no episode records of {label} (eval_dir {entry.get('eval_dir')!r})"
+        missing = [f for f in FIG6_FIELDS if any(r.get(f) is None for r in records)]
+        if missing:
+            return None, (
+                f"the episode records of {label} in {eval_dir} have no {' / '.join(missing)} field "
+                "(needed per episode: final_bme, the BME at the last step, and desired_bme, the profile's "
+                "GMR mean at that step's time, each a 3x3 nested list)"
+            )
+        final = np.asarray([r["final_bme"] for r in records], float)
+        desired = np.asarray([r["desired_bme"] for r in records], float)
+        d2 = distance_sq(torch.from_numpy(final), torch.from_numpy(desired)).numpy()
+        data[label] = {
+            "final": final,
+            "desired": desired,
+            "d2": d2,
+            "success": [bool(r["success"]) for r in records],
+        }
+    return data, ""
+
+
+def sweep_figure(task: str, tuning: dict[str, Any], out: Path) -> tuple[str, str]:
+    """The λ sweep picture of one task's tuning on validation seeds."""
+    trials = int(tuning["val_trials"])
+    intervals = [wilson_interval(int(k), trials) for k in tuning["val_successes"]]
+    name = f"sweep_{task}.png"
+    plot_scale_sweep(
+        tuning["scales"],
+        [ci.rate for ci in intervals],
+        [(ci.low, ci.high) for ci in intervals],
+        out / name,
+        tci=tuning.get("val_tci"),
+        chosen=tuning.get("chosen"),
+        trials=trials,
+        title=f"{task_name(task)}: ManiDP guidance scale on validation seeds",
+    )
+    tci = (
+        " and mean TCI (orange)" if tuning.get("val_tci") is not None else " (no TCI per scale was recorded)"
+    )
+    return name, f"{task_name(task)}: validation MSR against λ{tci}; the dotted line is the chosen λ"
