@@ -96,7 +96,7 @@ def results(tmp_path):
                 "methods": {
                     "dp": _method(30, 50, 0.5, f"{ev}/dp_plain"),
                     "manidp": _method(32, 50, 0.52, f"{ev}/manidp_plain"),
-                },  # fmt: skip
+                },
                 "paired": {"dp_vs_manidp": {"n10": 3, "n01": 5, "p_value": 0.7265625}},
             },
             "plug_removal": {"kind": "brm", "table1": None, "tuning": None, "methods": {}, "paired": None},
