@@ -144,7 +144,7 @@ def test_report_tables_intervals_and_not_run(tmp_path, results):
     assert "67/100" in overall and "76/100" in overall and "0.66 ± 0.05" in overall
     # Table I: the paper's columns are there; plate wiping was not run
     mra_row = next(r for r in lines if r.startswith("| MRA, in sample |"))
-    assert "0.950 ± 0.010" in mra_row and "0.700 ± 0.010" in mra_row and "not run" in mra_row
+    assert "0.9500 ± 0.0100" in mra_row and "0.7000 ± 0.0100" in mra_row and "not run" in mra_row
     assert "| paper (real robot) | 0.58 ± 0.02 | 0.65 ± 0.03 |" in md
     # the paired tests, saying where the difference is not significant
     assert re.search(

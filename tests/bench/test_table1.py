@@ -41,6 +41,7 @@ def test_table1_spd_beats_flat_and_leave_one_out_is_harder(turning):
     res = table1_for_task(turning, "bam", n_components=3, n_demos=5, robot=None)
     assert json.loads(json.dumps(res)) == res  # pure data
     assert res["episodes"] == [f"episode_{k:04d}.hdf5" for k in (0, 2, 3, 4, 5)]
+    assert res["select"] == "best-tci:5" and res["demo_condition_number_max"] > 10  # elongated ellipsoids
     spd, flat = res["methods"]["SPD-GMR"], res["methods"]["GMM-GMR"]
     assert spd["in_sample"]["mra_mean"] > flat["in_sample"]["mra_mean"] + 0.02
     assert spd["leave_one_out"]["mra_mean"] >= flat["leave_one_out"]["mra_mean"]

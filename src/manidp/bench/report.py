@@ -137,6 +137,11 @@ def _table1_section(doc: Doc, results: dict[str, Any]) -> None:
             details.append(
                 f"{task_name(task)}: {t1['kind'].upper()} of {t1['n_demos']} demonstrations "
                 f"({', '.join(t1['episodes'])}; {sum(t1['episode_steps'])} steps), K = {t1['n_components']}"
+                + (
+                    f", largest BME condition number {t1['demo_condition_number_max']:.3g}"
+                    if "demo_condition_number_max" in t1
+                    else ""
+                )
             )
     doc.bullets(details)
 

@@ -81,7 +81,7 @@ class Doc:
                 out.append("")
             elif kind == "picture":
                 rel, caption = value
-                out += [f"![{caption}]({quote(rel)})", "", f"*{caption}*", ""]
+                out += [f"![{Path(rel).stem}]({quote(rel)})", "", f"*{caption}*", ""]
             elif kind == "links":
                 out += [f"- [{text}]({quote(href)})" for text, href in value] + [""]
         return "\n".join(out).rstrip() + "\n"

@@ -79,7 +79,7 @@ def _score_cell(score: dict[str, Any] | None, key: str) -> str:
     if not score:
         return NOT_RUN
     if key == "mra":
-        return f"{score['mra_mean']:.3f} ± {score['mra_std']:.3f}"
+        return f"{score['mra_mean']:.4f} ± {score['mra_std']:.4f}"
     bad, n = score["non_spd_steps"], score["n_steps"]
     return f"{bad}/{n} ({100 * bad / n:.1f}%)"
 

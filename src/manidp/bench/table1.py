@@ -57,6 +57,7 @@ def table1_for_task(
     seed: int = 0,
     *,
     robot: str | None = "aloha",
+    select: str | None = None,
     curves: bool = True,
 ) -> dict[str, Any]:
     """MRA of SPD-GMR and Euclidean GMM-GMR on the expert BMEs of one task's demonstrations.
@@ -64,12 +65,15 @@ def table1_for_task(
     demos_dir: a folder of episode files (native HDF5 with /observations/qpos and /observations/tci).
     kind: "bam" (symmetric tasks) or "brm" (asymmetric). robot: the BMEs are computed from qpos with
     this robot (`DualArm.named`); None reads the files' /observations/bme instead.
+    select: another selection rule of `load_profile_demos` ("first:K", "all"); default
+    "best-tci:<n_demos>", the paper's five most task-compatible demonstrations.
     seed: torch's seed while fitting; both fits are deterministic (K equal time bins initialise EM),
     so it only matters if an initialisation ever draws random numbers. It is recorded.
 
-    Returns {"kind", "demos_dir", "robot", "episodes", "episode_steps", "mean_tci", "n_components",
-    "n_demos", "seed", "mra_definition", "non_spd_rel_floor", "methods": {"SPD-GMR" | "GMM-GMR":
-    {"in_sample": score, "leave_one_out": score}}, "curves": {...} or None}, each score with
+    Returns {"kind", "demos_dir", "robot", "select", "episodes", "episode_steps", "mean_tci",
+    "demo_condition_number_max", "n_components", "n_demos", "seed", "mra_definition",
+    "non_spd_rel_floor", "methods": {"SPD-GMR" | "GMM-GMR": {"in_sample": score, "leave_one_out":
+    score}}, "curves": {...} or None}, each score with
     mra_mean, mra_std, mra_per_demo, non_spd_steps, n_steps, non_spd_share, mra_on_spd_steps,
     fit_regress_seconds. `curves` holds the demonstrations' BMEs, both in-sample profiles on the
     longest demonstration's times and the SPD-GMM centres, for the pictures."""
@@ -77,7 +81,8 @@ def table1_for_task(
         raise InvalidInputError(f"kind must be one of {KINDS}, got {kind!r}")
     if int(n_demos) < 2:
         raise InvalidInputError(f"n_demos must be at least 2 (leave-one-out needs two), got {n_demos}")
-    demos = load_profile_demos(demos_dir, robot=robot, kind=kind, select=f"best-tci:{int(n_demos)}")
+    select = select or f"best-tci:{int(n_demos)}"
+    demos = load_profile_demos(demos_dir, robot=robot, kind=kind, select=select)
     if len(demos.files) < 2:
         raise InvalidInputError(
             f"{demos_dir} holds {len(demos.files)} episode(s); Table I needs at least 2 demonstrations"
@@ -101,13 +106,16 @@ def table1_for_task(
         loo = _score_dict(score_profiles(demos.bme, held_out), loo_seconds)
         methods[name] = {"in_sample": in_sample, "leave_one_out": loo}
         profiles[name] = (model, reps[-1])
+    eig = np.linalg.eigvalsh(x_all)
     result: dict[str, Any] = {
         "kind": kind,
         "demos_dir": str(demos_dir),
         "robot": robot,
+        "select": select,
         "episodes": [f.name for f in demos.files],
         "episode_steps": [len(t) for t in demos.t],
         "mean_tci": demos.mean_tci,
+        "demo_condition_number_max": float((eig[:, -1] / eig[:, 0]).max()),
         "n_components": int(n_components),
         "n_demos": len(demos.files),
         "seed": int(seed),

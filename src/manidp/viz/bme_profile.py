@@ -14,7 +14,7 @@ from typing import Any
 
 from manidp.errors import ShapeError
 from manidp.viz.profiles import AXIS_NAMES, _np
-from manidp.viz.style import DEMO_COLOR, method_color, plt, save_figure
+from manidp.viz.style import DEMO_COLOR, line_style, method_color, plt, save_figure
 
 ENTRIES = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 """The six independent entries of a 3x3 symmetric matrix: the diagonal first, as Mandel order."""
@@ -36,7 +36,7 @@ def plot_bme_profile(
             f"need as many demonstration times as BMEs (>= 1), got {len(t_demos)}, {len(x_demos)}"
         )
     t_query = _np(t_query)
-    fig, axes = plt.subplots(2, 3, figsize=(12, 5.6), sharex=True, layout="constrained")
+    fig, axes = plt.subplots(2, 3, figsize=(11, 5.2), sharex=True, layout="constrained")
     for ax, (i, j) in zip(axes.ravel(), ENTRIES, strict=True):
         for n, (t, x) in enumerate(zip(t_demos, x_demos, strict=True)):
             x = _np(x)
@@ -50,7 +50,7 @@ def plot_bme_profile(
                 pred[:, i, j],
                 color=method_color(name, k),
                 lw=1.8,
-                ls="-" if k == 0 else "--",
+                ls=line_style(k),
                 label=name,
             )
         if centres is not None:
@@ -62,4 +62,4 @@ def plot_bme_profile(
         ax.set_xlabel("time [s]")
     axes[0, 0].legend(fontsize=8, loc="best")
     fig.suptitle(title or "BME entries over time")
-    return save_figure(fig, path)
+    return save_figure(fig, path, dpi=100)

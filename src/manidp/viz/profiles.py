@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from manidp.viz.style import DEMO_COLOR, method_color, plt, save_figure
+from manidp.viz.style import DEMO_COLOR, line_style, method_color, plt, save_figure
 
 AXIS_NAMES = "xyz"
 
@@ -118,7 +118,14 @@ def plot_ellipsoid_projections(
                 if pts is None:
                     ax.plot(*center, marker="x", color=method_color(name, k), ms=9, mew=2, label=label)
                 else:
-                    ax.plot(pts[:, 0], pts[:, 1], color=method_color(name, k), lw=1.6, label=label)
+                    ax.plot(
+                        pts[:, 0],
+                        pts[:, 1],
+                        color=method_color(name, k),
+                        lw=1.6,
+                        ls=line_style(k),
+                        label=label,
+                    )
         ax.set_aspect("equal")
         ax.set_yticks([])
         ax.set_ylabel(f"{AXIS_NAMES[a]}{AXIS_NAMES[b]}")
@@ -149,7 +156,15 @@ def plot_spd_cone(
         ax.plot(demo[:, i, i], demo[:, j, j], demo[:, i, j], color=DEMO_COLOR, lw=0.7)
     for k, (name, pred) in enumerate(predictions.items()):
         pred = _np(pred)
-        ax.plot(pred[:, i, i], pred[:, j, j], pred[:, i, j], color=method_color(name, k), lw=2, label=name)
+        ax.plot(
+            pred[:, i, i],
+            pred[:, j, j],
+            pred[:, i, j],
+            color=method_color(name, k),
+            lw=2,
+            ls=line_style(k),
+            label=name,
+        )
     ax.set_xlim(0, 2 * r_max)
     ax.set_ylim(0, 2 * r_max)
     ax.set_zlim(-r_max, r_max)

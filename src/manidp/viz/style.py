@@ -20,6 +20,11 @@ def method_color(name: str, index: int) -> str:
     return METHOD_COLORS.get(name, FALLBACK_COLORS[index % len(FALLBACK_COLORS)])
 
 
+def line_style(index: int) -> str:
+    """Solid for the first method, dashed after it, so that coinciding profiles stay visible."""
+    return "-" if index == 0 else "--"
+
+
 def save_figure(fig: plt.Figure, path: str | Path, dpi: int = 120) -> Path:
     """Save atomically (temporary file, then rename) and close the figure."""
     with atomic_path(path) as tmp:
