@@ -108,15 +108,15 @@ def results(tmp_path):
 def test_write_report_writes_a_self_contained_report(tmp_path, results):
     out = tmp_path / "report"
     written = write_report(results, out)
-    for key in ("report_md", "report_html", "results_csv", "fig5_towel_hanging", "fig4_cone_towel_hanging",
-                "fig4_slices_towel_hanging", "fig6_towel_hanging", "sweep_towel_hanging"):  # fmt: skip
+    figures = ("fig5", "fig4_cone", "fig4_slices", "fig4_section", "fig6", "sweep")
+    for key in ("report_md", "report_html", "results_csv", *(f"{f}_towel_hanging" for f in figures)):
         assert written[key].is_file() and written[key].parent == out, key
     pngs = sorted(out.glob("*.png"))
-    assert len(pngs) == 5 and all(p.stat().st_size < 200_000 for p in pngs)
+    assert len(pngs) == 6 and all(p.stat().st_size < 200_000 for p in pngs)
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     html = (out / "report.html").read_text()
     sources = re.findall(r'<img[^>]*src="([^"]*)"', html)
-    assert len(sources) == 5 and all(s.startswith("data:image/png;base64,") for s in sources)
+    assert len(sources) == 6 and all(s.startswith("data:image/png;base64,") for s in sources)
     assert not re.search(r"(src|href)=\"[^\"]*\.png\"", html) and "http" not in html
     assert 'href="../evals/manidp/videos/episode_30000.mp4"' in html
     md = (out / "report.md").read_text()

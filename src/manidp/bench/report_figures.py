@@ -3,7 +3,8 @@
 Per task (PNG files in the report folder, names `<figure>_<task>.png`):
 - fig5: the BME entries over time, demonstrations against SPD-GMR, GMM-GMR and the GMM centres
   (from `table1.curves`);
-- fig4_cone / fig4_slices: one 2x2 block of the BMEs in the SPD cone, and the ellipsoid slices;
+- fig4_cone / fig4_section / fig4_slices: one 2x2 block of the BMEs in the SPD cone, all three
+  blocks at unit trace (where the cone is the unit disk), and the ellipsoid slices over time;
 - fig6: final against desired BMEs of DP and ManiDP, from the episode records in each method's
   `eval_dir` (needs the record fields `final_bme` and `desired_bme`, 3x3 nested lists; without
   them the figure is not drawn and the report says so);
@@ -25,6 +26,7 @@ from manidp.bench.report_tables import task_name
 from manidp.eval.stats import wilson_interval
 from manidp.spd.riemann import distance_sq
 from manidp.viz.bme_profile import plot_bme_profile
+from manidp.viz.cone_section import plot_cone_sections
 from manidp.viz.profiles import plot_ellipsoid_projections, plot_spd_cone
 from manidp.viz.scale_sweep import plot_scale_sweep
 
@@ -112,6 +114,14 @@ def profile_figures(task: str, curves: dict[str, Any], out: Path, kind: str) -> 
     plot_spd_cone(x_d, profiles, out / name, block=block, title=f"{label}: {axes} block in the SPD cone")
     caption = f"Fig. 4 (like the paper's): the {axes} 2x2 block of every BME as a point of the SPD cone"
     pics.append((name, caption + " (boundary surface); a curve leaving the cone is not an ellipsoid"))
+    name = f"fig4_section_{task}.png"
+    plot_cone_sections(
+        x_d, profiles, out / name, title=f"{label}: BMEs in the SPD cone at unit trace (dot: start)"
+    )
+    caption = f"{label}: each 2x2 block at unit trace, where the SPD cone is the unit disk (edge: a flat"
+    pics.append(
+        (name, caption + " ellipse; outside: no ellipse); shape and tilt of the slices, size factored out")
+    )
     name = f"fig4_slices_{task}.png"
     plot_ellipsoid_projections(t_d, x_d, t_q, profiles, out / name, title=f"{label}: ellipsoid slices")
     pics.append((name, f"{label}: xy, xz and yz slices of the BMEs along the task (demonstrations grey)"))
