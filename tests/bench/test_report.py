@@ -81,6 +81,7 @@ def results(tmp_path):
                     "val_successes": [20, 30, 25],
                     "val_trials": 40,
                     "chosen": 0.5,
+                    "val_tci": [0.5, 0.7, 0.72],
                 },
                 "methods": {
                     "dp": _method(37, 50, 0.61, f"{ev}/dp"),
@@ -152,7 +153,8 @@ def test_report_tables_intervals_and_not_run(tmp_path, results):
     )
     assert re.search(r"Box lifting: .*p = 0.727, NOT significant", md)
     assert "Plug removal: not run" in md
-    assert "guidance scale tuning not run" in md and "chosen λ = 0.5" in md
+    assert "guidance scale tuning not run" in md and "chosen λ = 0.5" in md and "λ=0.5: 30/40" in md
+    assert "validation MSR against λ and mean TCI" in md
     assert "margin" in md and "1.200 ± 0.300" in md
     # Fig. 6 of box lifting: the records lack the BME fields, and the report names them
     assert re.search(

@@ -34,6 +34,8 @@ def plot_scale_sweep(
         s, rate, yerr=[rate - ci[:, 0], ci[:, 1] - rate], fmt="o-", color="tab:blue", capsize=3, label=label
     )
     ax.set_xscale("symlog", linthresh=0.1)
+    ax.set_xticks(s, [f"{v:g}" for v in s])
+    ax.minorticks_off()
     ax.set_ylim(-0.03, 1.03)
     ax.set_xlabel("guidance scale λ")
     ax.set_ylabel("success rate", color="tab:blue")
@@ -48,6 +50,7 @@ def plot_scale_sweep(
         twin = ax.twinx()
         (line,) = twin.plot(s, t[order], "s--", color="tab:orange", label="mean TCI")
         twin.set_ylabel("mean TCI", color="tab:orange")
+        twin.set_ylim(-0.03, 1.03)
         handles.append(line)
     ax.legend(handles=handles, fontsize=8, loc="lower right")
     if title:

@@ -12,7 +12,13 @@ import matplotlib.pyplot as plt
 from manidp.utils.io import atomic_path
 
 DEMO_COLOR = "0.6"
-METHOD_COLORS = {"SPD-GMR": "tab:blue", "GMM-GMR": "tab:red"}
+METHOD_COLORS = {
+    "SPD-GMR": "tab:blue",
+    "GMM-GMR": "tab:red",
+    "ManiDP": "tab:blue",
+    "DP": "tab:orange",
+    "ACT": "tab:green",
+}
 FALLBACK_COLORS = ["tab:green", "tab:purple", "tab:orange", "tab:brown"]
 
 
