@@ -142,7 +142,7 @@ def test_report_tables_intervals_and_not_run(tmp_path, results):
     plug = next(r for r in lines if r.startswith("| Plug removal |"))
     assert plug.count("not run") == 8
     overall = next(r for r in lines if r.startswith("| Overall |"))
-    assert "67/100" in overall and "76/100" in overall and "0.66 ± 0.05" in overall
+    assert "67/100" in overall and "76/100" in overall and "0.660 ± 0.050" in overall
     # Table I: the paper's columns are there; plate wiping was not run
     mra_row = next(r for r in lines if r.startswith("| MRA, in sample |"))
     assert "0.9500 ± 0.0100" in mra_row and "0.7000 ± 0.0100" in mra_row and "not run" in mra_row

@@ -2,7 +2,8 @@
 paper's own figures beside them. Cells are strings; a part that is missing (null) reads "not run".
 
 MSR cells read `k/n (p%) [lo-hi%]` with the 95% Wilson interval computed from k and n by
-`manidp.eval.stats.wilson_interval`; TCI cells `mean ± std` (std over episodes, as recorded).
+`manidp.eval.stats.wilson_interval`; TCI cells `mean ± std` to 3 decimals (std over episodes, as
+recorded; the capacity TCI saturates near 1, so 2 decimals would hide differences).
 """
 
 from __future__ import annotations
@@ -118,12 +119,12 @@ def table2(results: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
         methods = (tasks[t] or {}).get("methods") or {}
         row = [task_name(t)]
         for m in METHODS:
-            row += [msr_cell(methods.get(m)), mean_std_cell(methods.get(m), "tci")]
+            row += [msr_cell(methods.get(m)), mean_std_cell(methods.get(m), "tci", 3)]
         rows.append(row)
     overall = results.get("overall") or {}
     row = ["Overall"]
     for m in METHODS:
-        row += [msr_cell(overall.get(m)), mean_std_cell(overall.get(m), "tci")]
+        row += [msr_cell(overall.get(m)), mean_std_cell(overall.get(m), "tci", 3)]
     rows.append(row)
     return header, rows
 
