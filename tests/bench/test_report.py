@@ -146,7 +146,10 @@ def test_report_tables_intervals_and_not_run(tmp_path, results):
     # Table I: the paper's columns are there; plate wiping was not run
     mra_row = next(r for r in lines if r.startswith("| MRA, in sample |"))
     assert "0.9500 ± 0.0100" in mra_row and "0.7000 ± 0.0100" in mra_row and "not run" in mra_row
-    assert "| paper (real robot) | 0.58 ± 0.02 | 0.65 ± 0.03 |" in md
+    assert "| paper (real robot) | 0.58 ± 0.02 | 0.65 ± 0.03 | 0.91 ± 0.01 | 0.93 ± 0.04 |" in md
+    assert (
+        "| metric | GMM-GMR: Plate wiping | GMM-GMR: Towel hanging | ManiDP (SPD-GMR): Plate wiping |" in md
+    )
     # the paired tests, saying where the difference is not significant
     assert re.search(
         r"Towel hanging: 1 episodes where only DP.*8 where only ManiDP.*p = 0.0391, significant", md

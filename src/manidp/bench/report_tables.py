@@ -89,7 +89,8 @@ def table1(results: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
     """Header and rows: one column per (method, task) as the paper; rows are MRA in sample, MRA
     leave-one-demonstration-out, the reproduced steps outside the SPD cone and the paper's MRA."""
     tasks = results.get("tasks", {})
-    shown = ordered_tasks(set(TABLE1_TASKS) | {t for t, v in tasks.items() if v.get("table1")})
+    others = ordered_tasks({t for t, v in tasks.items() if (v or {}).get("table1")} - set(TABLE1_TASKS))
+    shown = [*TABLE1_TASKS, *others]  # the paper's two tasks first
     cols = [(m, label, t) for m, label in TABLE1_METHODS for t in shown]
     header = ["metric"] + [f"{label}: {task_name(t)}" for _, label, t in cols]
     part = lambda m, t, p: ((tasks.get(t) or {}).get("table1") or {}).get("methods", {}).get(m, {}).get(p)  # noqa: E731
