@@ -125,6 +125,27 @@ def test_plate_wiping_cleans_only_under_force_and_motion():
     env.close()
 
 
+def test_plate_wiping_needs_sustained_wiping_not_a_strike():
+    """Validation seed 10044's random walk strikes the pad on the dirt (force and sliding for a few
+    milliseconds, its contact points over most cells): that wipes a few millimetres and cleans
+    nothing, while the expert's strokes wipe every cell past WIPE_DISTANCE."""
+    from manidp.sim.rollout import run_episode
+    from manidp.sim.tasks.plate_wiping import WIPE_DISTANCE
+    from manidp.sim.validate import RandomWalk
+
+    env = sim.make("plate_wiping")
+    try:
+        walk = run_episode(env, RandomWalk(env.action_space.low, env.action_space.high, 10044), 10044)
+        struck = env.task.wiped.copy()
+        expert = run_episode(env, sim.make_expert("plate_wiping", "compatible", 10044), 10044)
+        wiped = env.task.wiped.copy()
+    finally:
+        env.close()
+    assert not walk.success and walk.object_state[-1, 3] == 0.0
+    assert (struck > 0).sum() >= 4 and struck.max() < WIPE_DISTANCE / 2
+    assert expert.success and wiped.min() >= WIPE_DISTANCE
+
+
 def test_every_task_is_registered_with_its_gym_id():
     assert sim.gym_id("plate_wiping") == "manidp/PlateWiping-v0"
     assert set(sim.GYM_IDS) == set(sim.TASKS)

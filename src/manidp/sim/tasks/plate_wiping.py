@@ -2,8 +2,13 @@
 
 The plate hangs at the end of a 0.30 m handle held rigidly by the left gripper, its face vertical
 and facing the right arm (its normal along world +x). The dirt patch is a
-grid of cells; a cell is cleaned when the right pad slides over it (faster than 2 cm/s) while
-pressing with a normal force above a threshold, the hidden difficulty (drawn per episode). The
+grid of cells; dirt comes off a cell as the right pad slides over it (faster than 2 cm/s) while
+pressing with a normal force above a threshold, the hidden difficulty (drawn per episode), and the
+cell is clean once the pad has slid `WIPE_DISTANCE` over it under that force: wiping is sustained
+rubbing, not a touch. (With a cell cleaned by any single instant of force and sliding, a random walk
+of the setpoints cleaned the patch in 1 of 50 seeds: a strike of the pad, sliding 4 mm under force in
+0.3 s, spreads its contact points over six of the eight cells; the expert's strokes slide 3-23 cm
+over every cell.) The
 press is along world x, the right arm's reach direction 0.33 m in front of its first joint, where
 its torque-limited force capacity depends on the gripper's pitch; the expert commands the press as
 a force through its position servos and wipes back and forth along y. Success: at least
@@ -26,6 +31,7 @@ PLATE_HALF = np.array([0.01, 0.15, 0.10])  # m: thin along x, the face is y-z
 CELLS = (4, 2)  # columns along y, rows along z
 PATCH_HALF = np.array([0.10, 0.04])  # m, y and z half extents of the dirt patch
 MIN_SPEED = 0.02  # m/s sliding speed for cleaning
+WIPE_DISTANCE = 0.015  # m slid over a cell under the needed force to clean it
 CLEAN_FRACTION = 0.75
 PRESS_FORCE = 450.0  # N, the expert's commanded press
 STROKE = 0.09  # m, half amplitude of the wiping strokes along y
@@ -106,11 +112,13 @@ class PlateWiping(HeldByLeftHand, Task):
         ny, nz = CELLS
         self.cell_geoms = np.array([[model.geom(f"dirt_{i}_{j}").id for j in range(nz)] for i in range(ny)])
         self.cleaned = np.zeros(CELLS, dtype=bool)
+        self.wiped = np.zeros(CELLS)  # m slid over each cell under the needed force
         self.threshold = self.info.difficulty[0]
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> float:
         self.threshold = float(rng.uniform(*self.info.difficulty))
         self.cleaned[:] = False
+        self.wiped[:] = 0.0
         model.geom_rgba[self.cell_geoms.reshape(-1)] = DIRT_RGBA
         return self.threshold
 
@@ -138,16 +146,23 @@ class PlateWiping(HeldByLeftHand, Task):
         mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, self.plate_body, vel, 0)
         slide = pad_v - vel[3:]
         slide -= slide.dot(normal) * normal
-        if np.linalg.norm(slide) < MIN_SPEED:
+        speed = float(np.linalg.norm(slide))
+        if speed < MIN_SPEED:
             return
-        # every cell under the contact patch (its corner points and their centre) is cleaned
+        # every cell under the contact patch (its corner points and their centre) is wiped by the
+        # distance slid in this physics step, once per cell
         points.append(np.mean(points, axis=0))
         to_plate = data.xmat[self.plate_body].reshape(3, 3).T
+        under = set()
         for point in points:
             local = to_plate @ (point - data.xpos[self.plate_body])
             i = int(np.floor((local[1] + PATCH_HALF[0]) / (2 * PATCH_HALF[0]) * CELLS[0]))
             j = int(np.floor((local[2] + PATCH_HALF[1]) / (2 * PATCH_HALF[1]) * CELLS[1]))
-            if 0 <= i < CELLS[0] and 0 <= j < CELLS[1] and not self.cleaned[i, j]:
+            if 0 <= i < CELLS[0] and 0 <= j < CELLS[1]:
+                under.add((i, j))
+        for i, j in under:
+            self.wiped[i, j] += speed * model.opt.timestep
+            if not self.cleaned[i, j] and self.wiped[i, j] >= WIPE_DISTANCE:
                 self.cleaned[i, j] = True
                 model.geom_rgba[self.cell_geoms[i, j]] = CLEAN_RGBA
 
