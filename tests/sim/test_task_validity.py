@@ -12,9 +12,6 @@ from manidp.sim.rollout import run_episode
 from manidp.sim.validate import VALIDATION_SEED, RandomWalk, ValidationConfig, validate_task
 
 TASKS = sorted(sim.TASKS)
-# water pouring's load is carried by the right arm alone, but the relative ellipsoid (BRM) spends the
-# left arm's torque budget too, which narrows its contrast: about 0.48 / 0.41 (see water_pouring.py)
-TCI_GAP = {"water_pouring": 0.05}
 
 
 def _check(result: dict, compatible: float, incompatible: float) -> None:
@@ -24,7 +21,7 @@ def _check(result: dict, compatible: float, incompatible: float) -> None:
     assert result["random_walk"] == 0.0
     assert result["replay_agreement"] >= 0.9
     # the posture's capacity TCI separates the experts clearly (about 1.0 / 0.77, 0.65 / 0.44, 1.0 / 0.79)
-    assert result["tci"]["compatible"] >= result["tci"]["incompatible"] + TCI_GAP.get(result["task"], 0.1)
+    assert result["tci"]["compatible"] >= result["tci"]["incompatible"] + 0.1
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -56,15 +53,8 @@ def test_plug_removal_mechanism_on_5_seeds():
     assert np.mean(rescued) >= 0.8 and not any(walk)
 
 
-# open: plate wiping's random walk strikes the plate into the right pad on seed 10044 and cleans it
-KNOWN_OPEN = {"plate_wiping": "random walk succeeds on 1 of 50 seeds (a strike cleans, seed 10044)"}
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "task",
-    [pytest.param(t, marks=pytest.mark.xfail(reason=KNOWN_OPEN[t])) if t in KNOWN_OPEN else t for t in TASKS],
-)
+@pytest.mark.parametrize("task", TASKS)
 def test_task_validity_and_mechanism_on_50_seeds(task):
     cfg = ValidationConfig(task, episodes=50, replays=10, mechanism=True, sweep_seeds=10, workers=2)
     result = validate_task(cfg, progress=False)

@@ -119,3 +119,52 @@ def test_rescue_and_random_walk_on_50_seeds():
     assert np.mean(rescued) >= 0.8
     env = sim.make("water_pouring")
     assert not any(_random_walk_pours(env, s) for s in seeds)
+
+
+def test_capacity_tci_measures_the_right_arm_at_the_bottle_centre(env):
+    """The bottle's weight loads the right arm alone, at the bottle's centre: the capacity is the
+    force a unit of the right joints' torque-limit ellipsoid delivers there, i.e.
+    1 / ||T_r^-1 J_r^T [u; c x u]|| for the world direction u and the centre's offset c from the
+    site; the left arm's columns of J_rel play no part."""
+    import torch
+
+    from manidp.sim.tasks.water_pouring import GRIP_OFFSET
+
+    obs, _ = env.reset(seed=5)
+    moved = obs["qpos"].copy()
+    moved[:6] += 0.2  # another left posture: only the left frame (the direction's frame) changes
+    for qpos in (obs["qpos"], moved):
+        q = torch.from_numpy(qpos)
+        (t_l, t_r), (_, j_r) = env.arm.fk(q), env.arm.jacobians(q)
+        u = t_l[:3, :3] @ torch.tensor(env.task.info.directions[0], dtype=torch.float64)
+        c = t_r[:3, :3] @ torch.tensor([GRIP_OFFSET, 0.0, 0.0], dtype=torch.float64)
+        tau = j_r.T @ torch.cat([u, torch.linalg.cross(c, u)])
+        expected = 1.0 / torch.linalg.norm(tau / env.arm.limits.torque[1])
+        np.testing.assert_allclose(float(env.transmission_ratios(qpos)[0]), float(expected), rtol=1e-9)
+
+
+def test_a_relative_load_at_the_site_is_the_whole_brm():
+    """load "relative" with the load point at the site gives DualArm.brm (charger plugging declares it)."""
+    import torch
+
+    e = sim.make("charger_plugging")
+    try:
+        q = torch.from_numpy(e.reset(seed=2)[0]["qpos"])
+        for w in ("inverse_torque_limits", "speed_limits"):
+            np.testing.assert_allclose(e._loaded_brm(q, w), e.arm.brm(q, w=w), rtol=1e-10, atol=1e-14)
+    finally:
+        e.close()
+
+
+def test_task_info_refuses_a_bad_load():
+    from dataclasses import replace
+
+    from manidp.errors import InvalidInputError
+
+    info = WaterPouring.info
+    with pytest.raises(InvalidInputError, match="load must be one of"):
+        replace(info, load="left")
+    with pytest.raises(InvalidInputError, match="load_point must be 3 finite"):
+        replace(info, load_point=(0.1, 0.0))
+    with pytest.raises(InvalidInputError, match="apply to BRM tasks"):
+        replace(info, representation="bam")

@@ -168,14 +168,38 @@ class BimanualEnv(gym.Env):
         """(k,) force (N) / speed (m/s) capacity along the task's directions at this posture, from
         the task's ellipsoid weighted by the inverse torque limits / the speed limits."""
         q = torch.from_numpy(np.asarray(qpos14, dtype=np.float64))
-        ellipsoid = self.arm.bam if self.task.info.representation == "bam" else self.arm.brm
-        kinds = self.task.info.kinds
+        info = self.task.info
+        if info.load == "relative" and not any(info.load_point):
+            ellipsoid = self.arm.bam if info.representation == "bam" else self.arm.brm
+        else:
+            ellipsoid = self._loaded_brm
+        kinds = info.kinds
         m_torque = ellipsoid(q, w="inverse_torque_limits") if "force" in kinds else None
         m_speed = ellipsoid(q, w="speed_limits") if "velocity" in kinds else None
         m_torque = m_speed if m_torque is None else m_torque
         return transmission_ratios(
             m_torque, m_torque if m_speed is None else m_speed, self._directions, kinds
         )
+
+    def _loaded_brm(self, q: torch.Tensor, w: str) -> torch.Tensor:
+        """(3, 3) translational BRM in the left end-effector frame, for the task's `load` and
+        `load_point` (see TaskInfo): the right reference point moved to the load point c (the
+        right columns become v_r - S(c - p_r) w_r), and with load "right" the left arm's columns
+        left out (they carry no load on the right hand). `w`: "inverse_torque_limits" or
+        "speed_limits". With load "relative" at the site this is `DualArm.brm`."""
+        (t_l, t_r), (j_l, j_r) = self.arm.fk(q), self.arm.jacobians(q)
+        limits = self.arm.limits
+        weights = 1.0 / limits.torque if w == "inverse_torque_limits" else limits.velocity  # (2, n)
+        offset = t_r[:3, :3] @ torch.tensor(self.task.info.load_point, dtype=torch.float64)
+        v_r = j_r[:3] - torch.linalg.cross(offset[None, :], j_r[3:].mT, dim=-1).mT
+        parts = v_r * weights[1]
+        part = parts @ parts.mT
+        if self.task.info.load == "relative":
+            p = (t_r[:3, 3] + offset - t_l[:3, 3])[None, :]
+            a_l = (j_l[:3] - torch.linalg.cross(p, j_l[3:].mT, dim=-1).mT) * weights[0]
+            part = part + a_l @ a_l.mT
+        r2 = t_l[:3, :3]
+        return r2.mT @ part @ r2
 
     def _observation(self) -> dict[str, Any]:
         obs = {

@@ -11,6 +11,7 @@ import numpy as np
 from manidp.errors import InvalidInputError
 
 LIMITS = ("torque", "speed")
+LOADS = ("relative", "right")
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,15 @@ class TaskInfo:
     limit: the joint limit that decides the task, "torque" or "speed": the one the mechanism check
         (`capacity_rescue` of `manidp.sim.validate`) raises tenfold, expecting the incompatible
         posture to succeed then.
+    load: which joints carry the demands, for the capacity TCI of an asymmetric (BRM) task.
+        "relative" (default): a force between the hands (pressing a sponge on the held plate,
+        pulling a plug from the held socket): a relative wrench loads both arms, so the capacity
+        comes from the whole BRM. "right": an external load on the right hand alone (a bottle's
+        weight): only the right arm's joints carry it, so the capacity comes from the right arm's
+        part of the BRM (the right columns of J_rel, in the left end-effector frame).
+    load_point: (3,) m, where the demand acts in the right end-effector frame (offset from the
+        end-effector site, e.g. the centre of a held bottle): the capacity is that of a force at
+        this point, whose moment about the site the joints carry too.
     """
 
     name: str
@@ -40,10 +50,23 @@ class TaskInfo:
     object_state: str
     description: str
     limit: str = "torque"
+    load: str = "relative"
+    load_point: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.limit not in LIMITS:
             raise InvalidInputError(f"task {self.name!r}: limit must be one of {LIMITS}, got {self.limit!r}")
+        if self.load not in LOADS:
+            raise InvalidInputError(f"task {self.name!r}: load must be one of {LOADS}, got {self.load!r}")
+        if len(self.load_point) != 3 or not np.isfinite(self.load_point).all():
+            raise InvalidInputError(
+                f"task {self.name!r}: load_point must be 3 finite numbers (m), got {self.load_point!r}"
+            )
+        moved = self.load != "relative" or any(self.load_point)
+        if moved and self.representation != "brm":
+            raise InvalidInputError(
+                f"task {self.name!r}: load and load_point apply to BRM tasks, not {self.representation!r}"
+            )
 
 
 class Task(ABC):

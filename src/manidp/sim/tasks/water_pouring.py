@@ -22,11 +22,19 @@ Why posture decides: the lift is a vertical force at the bottle's centre, and th
 that lever is about 0.53 m, so the elbow's limit supports about 110-114 N (lift, carry and pour poses);
 pitched down by 1.0-1.1 rad, 147-167 N. The filled bottle weighs 121-134 N: the level
 ("incompatible") grip cannot lift it off its stand, tilts it there and spills the spheres onto the
-table; with the torque limits raised tenfold it lifts and pours like the pitched grip. The capacity TCI
-measures the vertical force capacity of the relative (BRM) ellipsoid against the mean weight; that
-ellipsoid also spends the left arm's torque budget (the same in both postures), which narrows its
-contrast between the postures (about 66 N against 58 N once lifted) well below the right arm's own
-(about 155 N against 110 N). Measured on 10 seeds per posture: success 1.0 for s <= 0.3 (pitch >= 0.93
+table; with the torque limits raised tenfold it lifts and pours like the pitched grip.
+
+The capacity TCI measures that cause: the vertical (left end-effector z) force capacity against the
+mean filled weight (127.5 N), with the task's `load` "right" at `load_point` the bottle's centre.
+The weight is an external load on the right hand, not a force between the hands: a relative wrench
+of the whole BRM would load the left arm's joints too (equal and opposite on the cup), and the
+left arm's vertical capacity there (55-78 N, set by its elbow and wrist, the same in both postures)
+would then bound the BRM's (the capacities combine as 1 / rho^2 = 1 / rho_l^2 + 1 / rho_r^2) and
+squeeze the postures' contrast to 66 N against 58 N (TCI 0.49 against 0.41). The right columns of
+J_rel at the bottle's centre (so that the joints carry the weight's moment about the site too)
+give the guaranteed capacity of the right arm's torque-limit ellipsoid (a lower bound of what the
+box of limits allows): about 120-127 N pitched and 95-114 N level, TCI about 0.96 against 0.80 on
+seeds 10000-10002. Measured on 10 seeds per posture: success 1.0 for s <= 0.3 (pitch >= 0.93
 rad), 0.5 at s = 0.4 (0.78 rad) and 0 for s >= 0.5 (<= 0.63 rad); the compatible expert's elbow
 touches its limit only briefly (pushing the commanded 150 N while the bottle still rests on the
 stand), the incompatible one's shoulder, elbow, forearm roll and wrist angle all saturate.
@@ -127,6 +135,8 @@ class WaterPouring(Task):
         ),
         description="hold the cup with the left hand; lift the heavy bottle with the right and pour its "
         "spheres into the cup",
+        load="right",  # the bottle's weight loads the right arm alone, not the left
+        load_point=(GRIP_OFFSET, 0.0, 0.0),  # at the bottle's centre, in the right end-effector frame
     )
 
     def __init__(self) -> None:
