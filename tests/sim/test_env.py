@@ -127,8 +127,8 @@ def test_plate_wiping_cleans_only_under_force_and_motion():
 
 def test_plate_wiping_needs_sustained_wiping_not_a_strike():
     """Validation seed 10044's random walk strikes the pad on the dirt (force and sliding for a few
-    milliseconds, its contact points over most cells): that wipes a few millimetres and cleans
-    nothing, while the expert's strokes wipe every cell past WIPE_DISTANCE."""
+    milliseconds, its contact points over six cells): that wipes at most 3.5 mm and cleans nothing,
+    while the expert's strokes wipe six cells by several times WIPE_DISTANCE."""
     from manidp.sim.rollout import run_episode
     from manidp.sim.tasks.plate_wiping import WIPE_DISTANCE
     from manidp.sim.validate import RandomWalk
@@ -142,8 +142,10 @@ def test_plate_wiping_needs_sustained_wiping_not_a_strike():
     finally:
         env.close()
     assert not walk.success and walk.object_state[-1, 3] == 0.0
-    assert (struck > 0).sum() >= 4 and struck.max() < WIPE_DISTANCE / 2
-    assert expert.success and wiped.min() >= WIPE_DISTANCE
+    # six cells clean the patch: the strike's sixth-best cell has less than half the distance
+    assert (struck > 0).sum() >= 6 and np.sort(struck.ravel())[2] < WIPE_DISTANCE / 2
+    assert struck.max() < WIPE_DISTANCE
+    assert expert.success and np.sort(wiped.ravel())[2] >= 4 * WIPE_DISTANCE
 
 
 def test_every_task_is_registered_with_its_gym_id():

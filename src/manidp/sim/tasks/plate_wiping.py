@@ -4,11 +4,13 @@ The plate hangs at the end of a 0.30 m handle held rigidly by the left gripper, 
 and facing the right arm (its normal along world +x). The dirt patch is a
 grid of cells; dirt comes off a cell as the right pad slides over it (faster than 2 cm/s) while
 pressing with a normal force above a threshold, the hidden difficulty (drawn per episode), and the
-cell is clean once the pad has slid `WIPE_DISTANCE` over it under that force: wiping is sustained
+cell is clean once the pad has slid `WIPE_DISTANCE` (5 mm) over it under that force: wiping is
 rubbing, not a touch. (With a cell cleaned by any single instant of force and sliding, a random walk
-of the setpoints cleaned the patch in 1 of 50 seeds: a strike of the pad, sliding 4 mm under force in
-0.3 s, spreads its contact points over six of the eight cells; the expert's strokes slide 3-23 cm
-over every cell.) The
+of the setpoints cleaned the patch in 1 of 50 validation seeds, 10044: a strike of the pad spreads
+its contact points over six of the eight cells but slides only 1.7-3.5 mm over them under force.
+The compatible expert's force exceeds the threshold only in its peaks when the threshold is high,
+so its strokes wipe its sixth-best cell by 5.4 mm at the least, usually 2-9 cm: the margin is thin
+on both sides.) The
 press is along world x, the right arm's reach direction 0.33 m in front of its first joint, where
 its torque-limited force capacity depends on the gripper's pitch; the expert commands the press as
 a force through its position servos and wipes back and forth along y. Success: at least
@@ -31,7 +33,7 @@ PLATE_HALF = np.array([0.01, 0.15, 0.10])  # m: thin along x, the face is y-z
 CELLS = (4, 2)  # columns along y, rows along z
 PATCH_HALF = np.array([0.10, 0.04])  # m, y and z half extents of the dirt patch
 MIN_SPEED = 0.02  # m/s sliding speed for cleaning
-WIPE_DISTANCE = 0.015  # m slid over a cell under the needed force to clean it
+WIPE_DISTANCE = 0.005  # m slid over a cell under the needed force to clean it
 CLEAN_FRACTION = 0.75
 PRESS_FORCE = 450.0  # N, the expert's commanded press
 STROKE = 0.09  # m, half amplitude of the wiping strokes along y
