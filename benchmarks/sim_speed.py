@@ -7,8 +7,10 @@ Each task runs `--episodes` whole episodes of its compatible expert (seeds 0, 1,
 grasps and the expert's IK planning as in demonstration recording). Per task and camera setting it
 reports the mean wall-clock seconds of an episode, the episode's simulated seconds (episode_steps
 control steps of 0.1 s, each 50 physics steps of 0.002 s) and `real_time_factor`, simulated over
-wall-clock time (the issue asks at least 5 for the new tasks). gym-aloha's AlohaInsertion-v0 steps
-at 50 Hz (10 physics steps of 0.002 s), so its physics steps per second are printed for comparison.
+wall-clock time (the issue asks at least 5 for the new tasks), and the same against the process's
+CPU time (`cpu_real_time_factor`, less sensitive to other load on a shared machine). gym-aloha's
+AlohaInsertion-v0 steps at 50 Hz (10 physics steps of 0.002 s), so its physics steps per second are
+printed for comparison.
 CPU wall-clock figures on this machine; rendering through EGL offscreen.
 """
 
@@ -27,23 +29,24 @@ from manidp.sim.env import CONTROL_DT
 CAMERA_SETTINGS = (("no_camera", ()), ("one_camera", ("angle",)))
 
 
-def episode_seconds(task: str, cameras: tuple[str, ...], episodes: int) -> tuple[float, bool]:
-    """Mean wall-clock seconds of one whole compatible-expert episode (reset included) and whether
-    every episode succeeded."""
+def episode_seconds(task: str, cameras: tuple[str, ...], episodes: int) -> tuple[float, float, bool]:
+    """Mean wall-clock and CPU seconds of one whole compatible-expert episode (reset included) and
+    whether every episode succeeded."""
     env = sim.make(task, cameras=cameras)
-    walls, ok = [], True
+    walls, cpus, ok = [], [], True
     try:
         for seed in range(episodes):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             obs, info = env.reset(seed=seed)
             expert = sim.make_expert(task, posture="compatible", seed=seed)
             for _ in range(env.task.info.episode_steps):
                 obs, _, _, _, info = env.step(expert(obs))
             walls.append(time.perf_counter() - start)
+            cpus.append(time.process_time() - cpu)
             ok = ok and bool(info["success"])
     finally:
         env.close()
-    return float(np.mean(walls)), ok
+    return float(np.mean(walls)), float(np.mean(cpus)), ok
 
 
 def gym_aloha_rates(steps: int) -> dict[str, float | str]:
@@ -89,9 +92,10 @@ def main() -> None:
         sim_s = sim.TASKS[task].info.episode_steps * CONTROL_DT
         row: dict[str, float | bool] = {"episode_sim_s": sim_s}
         for name, cameras in CAMERA_SETTINGS:
-            wall, ok = episode_seconds(task, cameras, args.episodes)
+            wall, cpu, ok = episode_seconds(task, cameras, args.episodes)
             row[f"{name}_episode_wall_s"] = wall
             row[f"{name}_real_time_factor"] = sim_s / wall
+            row[f"{name}_cpu_real_time_factor"] = sim_s / cpu
             row[f"{name}_all_succeeded"] = ok
         report[task] = row
     if args.aloha_steps > 0:
@@ -99,14 +103,16 @@ def main() -> None:
     if args.json:
         print(json.dumps(report, indent=2))
         return
-    print(f"{'task':18s} {'sim s':>6s} {'wall s':>7s} {'x real':>7s} {'wall s cam':>11s} {'x real cam':>11s}")
+    head = ("sim s", "wall s", "x real", "x real cpu", "wall s cam", "x real cam", "x cpu cam")
+    print(f"{'task':18s} " + " ".join(f"{h:>10s}" for h in head))
     for task in args.tasks:
         r = report[task]
-        print(
-            f"{task:18s} {r['episode_sim_s']:6.1f} {r['no_camera_episode_wall_s']:7.2f} "
-            f"{r['no_camera_real_time_factor']:7.1f} {r['one_camera_episode_wall_s']:11.2f} "
-            f"{r['one_camera_real_time_factor']:11.1f}"
-        )
+        cols = [r["episode_sim_s"]] + [
+            r[f"{name}_{key}"]
+            for name, _ in CAMERA_SETTINGS
+            for key in ("episode_wall_s", "real_time_factor", "cpu_real_time_factor")
+        ]
+        print(f"{task:18s} " + " ".join(f"{c:10.2f}" for c in cols))
     for key, value in report.items():
         if key not in args.tasks:
             print(f"{key:45s} {value:.1f}" if isinstance(value, float) else f"{key:45s} {value}")
