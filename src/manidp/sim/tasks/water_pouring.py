@@ -33,8 +33,8 @@ would then bound the BRM's (the capacities combine as 1 / rho^2 = 1 / rho_l^2 + 
 squeeze the postures' contrast to 66 N against 58 N (TCI 0.49 against 0.41). The right columns of
 J_rel at the bottle's centre (so that the joints carry the weight's moment about the site too)
 give the guaranteed capacity of the right arm's torque-limit ellipsoid (a lower bound of what the
-box of limits allows): about 120-127 N pitched and 95-114 N level, TCI about 0.96 against 0.80 on
-seeds 10000-10002. Measured on 10 seeds per posture: success 1.0 for s <= 0.3 (pitch >= 0.93
+box of limits allows): about 120-127 N pitched and 95-114 N level; mean TCI 0.96 against 0.81 on the
+50 validation seeds. Measured on 10 seeds per posture: success 1.0 for s <= 0.3 (pitch >= 0.93
 rad), 0.5 at s = 0.4 (0.78 rad) and 0 for s >= 0.5 (<= 0.63 rad); the compatible expert's elbow
 touches its limit only briefly (pushing the commanded 150 N while the bottle still rests on the
 stand), the incompatible one's shoulder, elbow, forearm roll and wrist angle all saturate.
