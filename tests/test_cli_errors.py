@@ -367,7 +367,7 @@ CASES = [
     (
         "fit-bme-empty-folder",
         lambda f, t: ["fit-bme", "--data", t, "--robot", "aloha", "--out", t / "m.json"],
-        "no .hdf5 episodes in",
+        "is neither a folder of .hdf5 episodes nor a LeRobot dataset",
     ),
     (
         "analyze-not-hdf5",

@@ -95,3 +95,24 @@ def test_a_tracker_without_its_package_is_refused_before_any_step(native, tmp_pa
     rc = main(["train", "--data", str(native), "--log", "wandb", "--out", str(tmp_path / "run")])
     assert rc == 2 and "pip install" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+def test_fit_bme_takes_a_lerobot_dataset_and_a_profile_source(native, tmp_path, capsys):
+    """The same episodes as native files and as a LeRobot copy give the same profile; the
+    actions' profile differs from the measured positions' where they differ."""
+    import json
+
+    lerobot = write_lerobot_v3(load_recorded(native), tmp_path / "ds", robot_type="aloha")
+    common = ["fit-bme", "--robot", "aloha", "--select", "all", "--components", "2"]
+    for name, data in (("native", native), ("lerobot", lerobot)):
+        assert main([*common, "--data", str(data), "--out", str(tmp_path / f"{name}.json")]) == 0
+    capsys.readouterr()
+    assert main([*common, "--data", str(lerobot), "--source", "actions", "--shift", "1",
+                 "--out", str(tmp_path / "actions.json")]) == 0  # fmt: skip
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["source"] == "actions" and summary["shift"] == 1
+    from manidp.learning import SPDGMM
+
+    a, b = SPDGMM.load(tmp_path / "native.json"), SPDGMM.load(tmp_path / "lerobot.json")
+    grid = np.linspace(0, 1.9, 5)
+    np.testing.assert_allclose(a.regress(grid)[0], b.regress(grid)[0], rtol=1e-9, atol=1e-12)

@@ -75,7 +75,9 @@ def _fit_bme_from_episodes(args: argparse.Namespace) -> int:
 
     if args.method != "spd":
         raise ManidpError("--data fits the SPD-GMR expert profile; --method euclidean needs --npz")
-    demos = load_profile_demos(args.data, args.robot, args.kind, args.select, args.episodes)
+    demos = load_profile_demos(
+        args.data, args.robot, args.kind, args.select, args.episodes, args.source, args.shift, args.format
+    )
     model = fit_expert_profile(demos, args.components, args.reg)
     model.save(args.out)
     per_demo = reproduction_mra(model, demos)
@@ -83,6 +85,8 @@ def _fit_bme_from_episodes(args: argparse.Namespace) -> int:
         "model": str(args.out),
         "kind": args.kind,
         "robot": args.robot,
+        "source": demos.source,
+        "shift": demos.shift,
         "episodes": [f.name for f in demos.files],
         "mean_tci": demos.mean_tci,
         "n_samples": int(sum(len(t) for t in demos.t)),
@@ -162,7 +166,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--npz", type=Path, help="demonstrations (.npz with keys t and X)")
-    src.add_argument("--data", type=Path, help="folder of HDF5 episodes (the expert demonstrations)")
+    src.add_argument(
+        "--data", type=Path, help="the expert demonstrations: a folder of HDF5 episodes or a LeRobot dataset"
+    )
+    p.add_argument(
+        "--format", choices=["hdf5", "lerobot"], default=None, help="format of --data (default: detected)"
+    )
+    p.add_argument(
+        "--source",
+        choices=["actions", "qpos"],
+        default=None,
+        help="with --data: the BMEs of the commanded /action (what the guidance evaluates) or of the "
+        "measured qpos (default: manidp.data.expert_profile.DEFAULT_SOURCE)",
+    )
+    p.add_argument(
+        "--shift",
+        type=nonnegative_int,
+        default=None,
+        help="with --data: the BME of step i + N at time i (N = 1: the posture action i leads to)",
+    )
     p.add_argument(
         "--robot",
         default=None,

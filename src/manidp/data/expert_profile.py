@@ -18,6 +18,7 @@ Which configurations the BMEs describe (`source`):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -78,6 +79,32 @@ def _read(path: Path, source: str = "qpos") -> tuple[np.ndarray, np.ndarray | No
     return qpos, bme, tci, fps
 
 
+Row = tuple[np.ndarray, np.ndarray | None, np.ndarray | None, float]
+
+
+def _episode_reader(
+    folder: str | Path, source: str, format: str | None
+) -> tuple[list[Path], Callable[[int], Row]]:
+    """(names, read(i) -> row as `_read` gives it) of the episodes under `folder`: native 10 Hz HDF5
+    files are read one by one; other recordings through `manidp.data.formats` at 10 Hz."""
+    from manidp.data.formats import detect_format, hdf5_at_policy_rate, load_recorded
+    from manidp.data.recorded import POLICY_FPS
+
+    fmt = format or detect_format(folder)
+    if fmt == "hdf5" and Path(folder).is_dir() and hdf5_at_policy_rate(folder):
+        files = episode_files(folder)
+        return files, lambda i: _read(files[i], source)
+    recorded = [r.downsample(POLICY_FPS) for r in load_recorded(folder, fmt)]
+    names = [Path(f"{Path(r.source).name}#{i}") for i, r in enumerate(recorded)]
+
+    def read(i: int) -> Row:
+        r = recorded[i]
+        joints = r.action if source == "actions" else r.qpos
+        return np.asarray(joints, dtype=np.float64), r.bme, None, float(r.fps)
+
+    return names, read
+
+
 def select_episodes(files: list[Path], select: str, tci: list[float | None]) -> list[int]:
     """Indices into `files` for a selection rule: "best-tci:K", "first:K" or "all"."""
     rule, _, count = select.partition(":")
@@ -106,8 +133,11 @@ def load_profile_demos(
     episodes: list[str] | None = None,
     source: str | None = None,
     shift: int | None = None,
+    format: str | None = None,
 ) -> ProfileDemos:
-    """Read and select the demonstrations. `episodes` (file names or stems in `folder`) overrides
+    """Read and select the demonstrations. `folder` holds native episodes, ALOHA / X-Trainer
+    recordings or a LeRobot dataset (`format` "hdf5" / "lerobot", default detected); recordings at
+    another rate than 10 Hz are brought to it first. `episodes` (file names or stems in `folder`) overrides
     `select`. `source` "actions" computes the BMEs (kind "bam" or "brm") of /action with `robot`
     (required); "qpos" those of /observations/qpos with `robot`, or without it reads the files'
     /observations/bme. `shift` N >= 0 puts the BME of step i + N at time i / fps. None takes
@@ -126,16 +156,16 @@ def load_profile_demos(
             "source 'actions' computes the BMEs of /action with the robot's kinematics: pass robot= "
             "(e.g. 'aloha'), or source='qpos' to use the stored /observations/bme"
         )
-    files = episode_files(folder)
+    files, read = _episode_reader(folder, source, format)
     if episodes:
         by_name = {f.name: i for i, f in enumerate(files)} | {f.stem: i for i, f in enumerate(files)}
         unknown = [e for e in episodes if e not in by_name]
         if unknown:
             raise InvalidInputError(f"episodes {unknown} are not in {folder}")
-        rows = [_read(files[by_name[e]], source) for e in episodes]
+        rows = [read(by_name[e]) for e in episodes]
         chosen = [files[by_name[e]] for e in episodes]
     else:
-        rows_all = [_read(f, source) for f in files]
+        rows_all = [read(i) for i in range(len(files))]
         idx = select_episodes(files, select, [None if r[2] is None else float(r[2].mean()) for r in rows_all])
         rows, chosen = [rows_all[i] for i in idx], [files[i] for i in idx]
     arm = DualArm.named(robot) if robot is not None else None
