@@ -185,3 +185,37 @@ def test_bme_distance_to_the_policys_own_profile(tmp_path, task):
     assert close["mra"] == pytest.approx(math.exp(-close["bme_distance_mean"]))
     assert far["bme_distance_mean"] == pytest.approx(3 * math.log(2.0) ** 2, abs=0.1)
     assert load_records(tmp_path / "own")[0]["bme_distance"] == close["bme_distance_mean"]
+
+
+class JumpPolicy(IdlePolicy):
+    """Commands every arm joint 0.5 rad away from where it is: a jump the step limit must cut."""
+
+    name = "jump"
+
+    def select_action(self, obs, generator=None):
+        a = obs["qpos"].copy()
+        a[[0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]] += 0.5
+        return a
+
+
+def test_safety_limits_are_applied_and_recorded(tmp_path, task):
+    from manidp.policies.safety import SafetyLimits
+
+    limits = SafetyLimits.for_robot("aloha", max_step=0.17).to_dict()
+    cfg = EvalConfig(task=task, episodes=2, out=tmp_path / "jump", safety=limits, plot=False)
+    summary = evaluate_policy(JumpPolicy, cfg, progress=False)
+    records = load_records(tmp_path / "jump")
+    for r in records:  # the first jump is cut from 0.5 rad to 0.17, so the action moves 0.33 less
+        assert 1 <= r["safety_step_limited_steps"] <= r["steps"]
+        assert r["safety_largest_change"] >= 0.33 - 1e-9
+    assert summary["safety_episodes_limited"] == 2
+    assert summary["safety_step_limited_steps"] == sum(r["safety_step_limited_steps"] for r in records)
+    plain = evaluate_policy(IdlePolicy, EvalConfig(task=task, episodes=1, out=tmp_path / "p"), progress=False)
+    assert (
+        "safety_episodes_limited" not in plain
+        and "safety_clipped_steps" not in load_records(tmp_path / "p")[0]
+    )
+    with pytest.raises(InvalidInputError, match="safety"):  # a folder evaluated without limits stays so
+        evaluate_policy(
+            IdlePolicy, EvalConfig(task=task, episodes=1, out=tmp_path / "p", safety=limits), progress=False
+        )

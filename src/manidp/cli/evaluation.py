@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from manidp.cli.args import (
+    ROBOTS,
     nonnegative_float,
     nonnegative_int,
     positive_int,
@@ -18,6 +19,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     from manidp.eval import EvalConfig, evaluate_policy
     from manidp.policies import load_policy
+    from manidp.policies.safety import SafetyLimits
 
     changes = {k: v for k, v in (("scale", args.scale), ("variant", args.variant)) if v is not None}
     factory = partial(load_policy, args.policy, guidance=args.guidance, profile=args.profile, **changes)
@@ -34,6 +36,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         cameras=tuple(probe.config.cameras),
         image_size=tuple(probe.config.image_size),
         label=label,
+        safety=None
+        if args.safety is None
+        else SafetyLimits.for_robot(args.safety, None if args.max_step == 0 else args.max_step).to_dict(),
     )
     summary = evaluate_policy(factory, cfg)
     if args.json:
@@ -90,6 +95,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--profile", type=Path, default=None, help="SPD-GMR profile JSON to guide a DP folder with"
     )
     p.add_argument("--episodes", type=positive_int, default=50, help="seeded episodes (default 50)")
+    p.add_argument(
+        "--safety",
+        choices=ROBOTS,
+        default=None,
+        help="apply this robot's safety limits to every action, as `manidp serve` does (e.g. aloha); "
+        "the records say where a limit changed an action (default: off)",
+    )
+    p.add_argument(
+        "--max-step",
+        type=nonnegative_float,
+        default=0.17,
+        help="with --safety: largest arm joint change per control period, rad (default 0.17; 0: off)",
+    )
     p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default 1)")
     p.add_argument(
         "--video",

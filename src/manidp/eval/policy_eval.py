@@ -56,6 +56,7 @@ from tqdm.auto import tqdm
 
 from manidp.errors import FileFormatError, InvalidInputError, ManidpError, ShapeError
 from manidp.eval.task_metrics import PUSH_EFFORT, EffortProbe, episode_task_metrics
+from manidp.policies.safety import ActionSafety, SafetyLimits
 from manidp.sim.env import CONTROL_DT, BimanualEnv
 from manidp.sim.rollout import run_episode
 from manidp.sim.scene import CAMERAS
@@ -96,6 +97,8 @@ class EvalConfig:
     label: the policy's name in the outputs (default: its `name` attribute, else its class name);
     name variants of one policy apart (e.g. guidance scales) so that their folders are not mixed.
     push_effort: the effort from which a step counts as pushing (`manidp.eval.task_metrics`).
+    safety: the robot's safety limits (`SafetyLimits.to_dict()`) applied to every action as on a
+    real robot (`manidp serve`); each record then says on how many steps a limit changed the action.
     policy_source: what else identifies the policy (e.g. fingerprints of its files and profile, as
     `manidp eval` records): a resumed run must match it, so two policies of one name never share
     a folder.
@@ -115,6 +118,7 @@ class EvalConfig:
     label: str | None = None
     policy_source: dict[str, Any] | None = None
     push_effort: float = PUSH_EFFORT
+    safety: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
@@ -159,6 +163,8 @@ class EvalConfig:
         }
         if self.push_effort != PUSH_EFFORT:  # only then, so folders written before it stay resumable
             identity["push_effort"] = self.push_effort
+        if self.safety is not None:
+            identity["safety"] = self.safety
         return identity
 
 
@@ -196,6 +202,7 @@ class EpisodeRunner:
         self.name = cfg.label or policy_name(policy)
         self.env = BimanualEnv(cfg.task, cameras=cfg.cameras, image_size=cfg.image_size)
         self.effort = EffortProbe(self.env)
+        self.safety = None if cfg.safety is None else ActionSafety(SafetyLimits.from_dict(cfg.safety))
         steps = self.env.task.info.episode_steps
         profile = getattr(policy, "profile", None)
         self.profile_means = None
@@ -217,6 +224,7 @@ class EpisodeRunner:
         gen = episode_generator(seed, cfg.sampling_seed)
         frames: list[np.ndarray] = []
         effort: list[float] = []  # at the observation before each action
+        limited = {"safety_clipped_steps": 0, "safety_step_limited_steps": 0, "safety_largest_change": 0.0}
         step = 0
 
         def act(obs: dict[str, Any]) -> np.ndarray:
@@ -227,6 +235,13 @@ class EpisodeRunner:
             action = policy.select_action(obs, generator=gen)
             if isinstance(action, torch.Tensor):
                 action = action.detach().cpu().numpy()
+            if self.safety is not None:
+                action, report = self.safety(action, obs["qpos"])
+                limited["safety_clipped_steps"] += bool(report.clipped)
+                limited["safety_step_limited_steps"] += bool(report.step_limited)
+                limited["safety_largest_change"] = max(
+                    limited["safety_largest_change"], report.largest_change
+                )
             try:
                 a = env.check_action(action)  # the environment's own checks, with the episode's context
             except (ShapeError, InvalidInputError) as err:
@@ -236,6 +251,8 @@ class EpisodeRunner:
 
         start = perf_counter()
         policy.reset()
+        if self.safety is not None:
+            self.safety.reset()
         rec = run_episode(env, act, seed)
         wall = perf_counter() - start
         if video:
@@ -273,6 +290,7 @@ class EpisodeRunner:
             "steps": len(rec.action),
             "wall_s": round(wall, 4),
             **task.to_record(),
+            **(limited if self.safety is not None else {}),
         }
 
     def _frame(self, obs: dict[str, Any] | None) -> np.ndarray:
@@ -364,6 +382,20 @@ def _mean(values: list[float]) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+def _safety_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Where safety limits were applied (evaluations with `EvalConfig.safety`): episodes and steps."""
+    if not rows or "safety_clipped_steps" not in rows[0]:
+        return {}
+    clipped = [int(r["safety_clipped_steps"]) for r in rows]
+    stepped = [int(r["safety_step_limited_steps"]) for r in rows]
+    return {
+        "safety_episodes_limited": sum(1 for c, s in zip(clipped, stepped, strict=True) if c or s),
+        "safety_clipped_steps": sum(clipped),
+        "safety_step_limited_steps": sum(stepped),
+        "safety_largest_change": max(float(r["safety_largest_change"]) for r in rows),
+    }
+
+
 def summarize(records: list[dict[str, Any]], task: str, policy: str, seeds: list[int]) -> dict[str, Any]:
     """Aggregate the records of `seeds` (all must be present)."""
     by_seed = {r["seed"]: r for r in records}
@@ -403,6 +435,7 @@ def summarize(records: list[dict[str, Any]], task: str, policy: str, seeds: list
         "task_metric_episodes": len(with_task),
         "pushing_episodes": len(pushed),
         "push_steps_mean": _mean([float(r["push_steps"]) for r in with_task]),
+        **_safety_summary(rows),
         "difficulty_mean": float(np.mean([r["difficulty"] for r in rows])),
         "fps": FPS,
         "seeds": list(seeds),
