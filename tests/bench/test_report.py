@@ -10,6 +10,7 @@ from manidp.bench.report_tables import msr_cell
 from manidp.data.synthetic_bme import SyntheticBMEConfig, synthesize_bme_demos
 from manidp.errors import InvalidInputError
 from manidp.eval.stats import wilson_interval
+from manidp.spd.mandel import mandel
 
 
 @pytest.fixture(autouse=True)
@@ -53,7 +54,8 @@ def _write_records(folder, n, with_bme):
         for i in range(n):
             rec = {"seed": 30000 + i, "success": i % 3 != 0, "tci": 0.9}
             if with_bme:
-                rec |= {"final_bme": demos[0, i].tolist(), "desired_bme": demos[1, i].tolist()}
+                final, desired = mandel(torch.from_numpy(demos[0, i])), mandel(torch.from_numpy(demos[1, i]))
+                rec |= {"bme_final": final.tolist(), "bme_desired": desired.tolist()}
             f.write(json.dumps(rec) + "\n")
 
 
@@ -160,9 +162,7 @@ def test_report_tables_intervals_and_not_run(tmp_path, results):
     assert "validation MSR against λ and mean TCI" in md
     assert "margin" in md and "1.200 ± 0.300" in md
     # Fig. 6 of box lifting: the records lack the BME fields, and the report names them
-    assert re.search(
-        r"Fig. 6 .*not drawn: the episode records of DP in .* have no final_bme / desired_bme", md
-    )
+    assert re.search(r"Fig. 6 .*not drawn: the episode records of ManiDP in .* have no bme_final field", md)
     assert "Fig. 4 / Fig. 5: not run" in md
     assert "85.00%" in md and "53.33%" in md  # the paper's overall row
 

@@ -6,7 +6,7 @@ Per task (PNG files in the report folder, names `<figure>_<task>.png`):
 - fig4_cone / fig4_section / fig4_slices: one 2x2 block of the BMEs in the SPD cone, all three
   blocks at unit trace (where the cone is the unit disk), and the ellipsoid slices over time;
 - fig6: final against desired BMEs of DP and ManiDP, from the episode records in each method's
-  `eval_dir` (needs the record fields `final_bme` and `desired_bme`, 3x3 nested lists; without
+  `eval_dir` (needs the record fields `bme_final` and `bme_desired`, Mandel vectors; without
   them the figure is not drawn and the report says so);
 - sweep: MSR (with Wilson intervals) and TCI against the guidance scale (from `tuning`).
 Eval folders are only read, never written. Relative `eval_dir`s are taken from the report
@@ -24,13 +24,13 @@ import torch
 
 from manidp.bench.report_tables import task_name
 from manidp.eval.stats import wilson_interval
+from manidp.spd.mandel import unmandel
 from manidp.spd.riemann import distance_sq
 from manidp.viz.bme_profile import plot_bme_profile
 from manidp.viz.cone_section import plot_cone_sections
 from manidp.viz.profiles import plot_ellipsoid_projections, plot_spd_cone
 from manidp.viz.scale_sweep import plot_scale_sweep
 
-FIG6_FIELDS = ("final_bme", "desired_bme")
 VIDEO_SUFFIXES = (".mp4", ".webm", ".gif")
 
 
@@ -129,9 +129,14 @@ def profile_figures(task: str, curves: dict[str, Any], out: Path, kind: str) -> 
 
 
 def fig6_data(methods: dict[str, Any], out: Path) -> tuple[dict[str, Any] | None, str]:
-    """Final/desired BMEs of DP and ManiDP from their records, or None and the reason."""
-    data = {}
-    for m, label in (("dp", "DP"), ("manidp", "ManiDP")):
+    """Final/desired BMEs of DP and ManiDP from their records, or None and the reason.
+
+    The records hold `bme_final` (the BME at the last step) and `bme_desired` (the profile's GMR
+    mean at that step's time), Mandel vectors (6,). DP evaluated without a profile has no desired
+    BME: it takes ManiDP's, the same profile at the same time (every episode of a task has the
+    same length)."""
+    records_of = {}
+    for m, label in (("manidp", "ManiDP"), ("dp", "DP")):
         entry = methods.get(m)
         if not entry:
             return None, f"{label} was not run"
@@ -139,23 +144,32 @@ def fig6_data(methods: dict[str, Any], out: Path) -> tuple[dict[str, Any] | None
         records = read_records(eval_dir) if eval_dir else []
         if not records:
             return None, f"no episode records of {label} (eval_dir {entry.get('eval_dir')!r})"
-        missing = [f for f in FIG6_FIELDS if any(r.get(f) is None for r in records)]
-        if missing:
+        if any(r.get("bme_final") is None for r in records):
             return None, (
-                f"the episode records of {label} in {eval_dir} have no {' / '.join(missing)} field "
-                "(needed per episode: final_bme, the BME at the last step, and desired_bme, the profile's "
-                "GMR mean at that step's time, each a 3x3 nested list)"
+                f"the episode records of {label} in {eval_dir} have no bme_final field (written by "
+                "manidp eval since the task figures; evaluate again to draw this figure)"
             )
-        final = np.asarray([r["final_bme"] for r in records], float)
-        desired = np.asarray([r["desired_bme"] for r in records], float)
-        d2 = distance_sq(torch.from_numpy(final), torch.from_numpy(desired)).numpy()
+        records_of[label] = records
+    desired_of = {}
+    for label, records in records_of.items():
+        if all(r.get("bme_desired") is not None for r in records):
+            desired_of[label] = unmandel(
+                torch.tensor([r["bme_desired"] for r in records], dtype=torch.float64)
+            )
+    if "ManiDP" not in desired_of:
+        return None, "the ManiDP records have no bme_desired (the profile's mean at the last step)"
+    data = {}
+    for label, records in records_of.items():
+        final = unmandel(torch.tensor([r["bme_final"] for r in records], dtype=torch.float64))
+        desired = desired_of.get(label, desired_of["ManiDP"][:1].expand(len(records), 3, 3))
+        d2 = distance_sq(final, desired).numpy()
         data[label] = {
-            "final": final,
-            "desired": desired,
+            "final": final.numpy(),
+            "desired": desired.numpy(),
             "d2": d2,
             "success": [bool(r["success"]) for r in records],
         }
-    return data, ""
+    return {"DP": data["DP"], "ManiDP": data["ManiDP"]}, ""
 
 
 def sweep_figure(task: str, tuning: dict[str, Any], out: Path) -> tuple[str, str]:
