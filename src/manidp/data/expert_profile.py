@@ -133,3 +133,34 @@ def reproduction_mra(model: SPDGMM, demos: ProfileDemos) -> list[float]:
     return [
         float(mra(torch.as_tensor(x), model.regress(t)[0])) for t, x in zip(demos.t, demos.bme, strict=True)
     ]
+
+
+def fit_profile_from_episodes(
+    folder: str | Path,
+    robot: str | None = None,
+    kind: str = "bam",
+    select: str = "best-tci:5",
+    episodes: list[str] | None = None,
+    n_components: int = 5,
+    reg: float = 1e-4,
+) -> tuple[SPDGMM, ProfileDemos, dict]:
+    """Select the demonstrations of `folder`, fit the expert profile and score its reproduction
+    (`manidp fit-bme --data`, `manidp bench`): (model, demos, summary) with the summary naming
+    the episodes, their mean TCI, the sample count, the EM iterations and the MRA per
+    demonstration (mean and population std)."""
+    demos = load_profile_demos(folder, robot, kind, select, episodes)
+    model = fit_expert_profile(demos, n_components, reg)
+    per_demo = reproduction_mra(model, demos)
+    summary = {
+        "kind": kind,
+        "robot": robot,
+        "episodes": [f.name for f in demos.files],
+        "mean_tci": demos.mean_tci,
+        "n_samples": int(sum(len(t) for t in demos.t)),
+        "em_iterations": model.n_iter_,
+        "converged": model.converged_,
+        "mra_mean": float(np.mean(per_demo)),
+        "mra_std": float(np.std(per_demo)),
+        "mra_per_demo": per_demo,
+    }
+    return model, demos, summary

@@ -139,6 +139,21 @@ class EvalConfig:
         }
 
 
+def policy_source(
+    policy_dir: str | Path, profile: str | Path | None = None, guidance: str | None = None
+) -> dict[str, str | None]:
+    """What an evaluation's records depend on beyond the policy's name (`EvalConfig.policy_source`):
+    fingerprints of the policy folder's files and of the profile file, and the guidance switch."""
+    from manidp.utils.io import files_fingerprint
+
+    files = sorted(p for p in Path(policy_dir).iterdir() if p.is_file() and not p.name.startswith("."))
+    return {
+        "policy_files_sha256": files_fingerprint(files),
+        "profile_sha256": files_fingerprint([profile]) if profile is not None else None,
+        "guidance": guidance,
+    }
+
+
 def episode_generator(seed: int, sampling_seed: int = 0) -> torch.Generator:
     """The torch.Generator handed to the policy in the episode of `seed`."""
     state = np.random.SeedSequence([seed, sampling_seed, 0x6D616E69]).generate_state(2, dtype=np.uint32)

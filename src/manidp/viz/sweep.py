@@ -46,3 +46,33 @@ def plot_posture_sweep(sweep: Mapping[str, Any], path: str | Path, title: str = 
     if title:
         ax.set_title(title)
     return save_figure(fig, path)
+
+
+def plot_guidance_sweep(rows: Mapping[str, Mapping[str, Any]], path: str | Path, title: str = "") -> Path:
+    """ManiDP's validation success rate (with its 95 % interval) and mean TCI against the guidance
+    scale lambda, one line per task. `rows`: {task: {"scales", "msr", "ci95" [(lo, hi)], "tci"}}."""
+    if not rows:
+        raise InvalidInputError("the guidance sweep has no tasks to plot")
+    fig, (ax_msr, ax_tci) = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
+    for i, (task, row) in enumerate(rows.items()):
+        s = np.asarray(row["scales"], dtype=np.float64)
+        msr = np.asarray(row["msr"], dtype=np.float64)
+        ci = np.asarray(row["ci95"], dtype=np.float64).reshape(-1, 2)
+        tci = np.asarray(row["tci"], dtype=np.float64)
+        if not (s.ndim == 1 and s.shape == msr.shape == tci.shape and ci.shape == (len(s), 2)):
+            raise InvalidInputError(f"sweep row {task!r}: scales, msr, ci95 and tci must match in length")
+        color = f"C{i}"
+        ax_msr.plot(s, msr, "o-", color=color, label=task)
+        ax_msr.fill_between(s, ci[:, 0], ci[:, 1], color=color, alpha=0.15)
+        ax_tci.plot(s, tci, "o-", color=color, label=task)
+    ax_msr.set_xlabel("guidance scale λ")
+    ax_msr.set_ylabel("validation success rate (95 % Wilson interval)")
+    ax_msr.set_ylim(-0.02, 1.02)
+    ax_tci.set_xlabel("guidance scale λ")
+    ax_tci.set_ylabel("mean TCI")
+    for ax in (ax_msr, ax_tci):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return save_figure(fig, path)

@@ -1,0 +1,230 @@
+"""results.json / results.csv of a bench run, and the table printed at its end.
+
+Schema (the report reads these keys):
+
+    {"config": BenchConfig.to_dict() without the run-time keys (workers, ray),
+     "tasks": {task: {"kind": "bam" | "brm",
+                      "table1": manidp.bench.report.table1_for_task(...) or null,
+                      "tuning": {"scales", "val_successes", "val_trials", "chosen", ...} or null,
+                      "methods": {method: {"successes", "trials", "msr", "ci95": [lo, hi], "tci_mean",
+                                           "tci_std", "bme_distance_mean", "train_seconds",
+                                           "eval_seconds", "policy_dir", "eval_dir", "seeds",
+                                           "success_per_seed"}},
+                      "paired": {"dp_vs_manidp": {"n10", "n01", "p_value"}} (both methods run)}},
+     "overall": {method: {"successes", "trials", "msr", "ci95", "tci_mean"}}}
+
+Paths are relative to the output folder. ci95 is the Wilson score interval; the paired test is
+the exact McNemar test on the same test seeds (n10: DP succeeded and ManiDP failed, n01 the
+reverse). The *_seconds fields are the wall times the stages recorded when they ran; everything
+else is a function of the settings, checkpoints and seeds (the same ones give the same file).
+"""
+
+from __future__ import annotations
+
+import csv
+import inspect
+import io
+from pathlib import Path
+from typing import Any
+
+from manidp.eval.stats import mcnemar_exact, wilson_interval
+from manidp.utils.io import write_json_atomic, write_text_atomic
+
+RUNTIME_KEYS = ("workers", "threads", "ray")
+CSV_FIELDS = (
+    "task", "kind", "method", "successes", "trials", "msr", "ci95_low", "ci95_high", "tci_mean", "tci_std",
+    "bme_distance_mean", "chosen_scale", "train_seconds", "eval_seconds",
+)  # fmt: skip
+
+
+def _table1(plan: Any, task: str) -> Any:
+    """`manidp.bench.report.table1_for_task` when that module exists (called with the arguments
+    its signature names among task, kind, demos_dir, profile_path, profile_dir, task_dir, out), else None."""
+    try:
+        from manidp.bench import report
+    except ImportError:
+        return None
+    fn = getattr(report, "table1_for_task", None)
+    if fn is None:
+        return None
+    offer = {
+        "task": task,
+        "kind": plan.cfg.kind(task),
+        "demos_dir": plan.demos_dir(task),
+        "profile_path": plan.profile_path(task),
+        "profile_dir": plan.profile_dir(task),
+        "task_dir": plan.task_dir(task),
+        "out": plan.out,
+    }
+    params = inspect.signature(fn).parameters
+    return fn(**{k: v for k, v in offer.items() if k in params})
+
+
+def _rel(path: Path, root: Path) -> str:
+    return str(Path(path).relative_to(root))
+
+
+def build_results(plan: Any, evals: dict[str, dict[str, dict]], tuned: dict[str, dict]) -> dict[str, Any]:
+    """The results dict from the merged evaluation records and the tuning records."""
+    from manidp.bench.stage import read_stage
+
+    cfg, root = plan.cfg, plan.out
+    config = {k: v for k, v in cfg.to_dict().items() if k not in RUNTIME_KEYS}
+    tasks: dict[str, Any] = {}
+    totals: dict[str, dict[str, Any]] = {m: {"successes": 0, "trials": 0, "tci": []} for m in cfg.methods}
+    for t in cfg.tasks:
+        methods = {}
+        for m in cfg.methods:
+            record = evals[t][m]["result"]
+            net = {"manidp": "dp"}.get(m, m)
+            train_record = read_stage(plan.train_dir(t, net))
+            k, n = int(record["successes"]), int(record["episodes"])
+            ci = wilson_interval(k, n)
+            methods[m] = {
+                "successes": k,
+                "trials": n,
+                "msr": record["msr"],
+                "ci95": [ci.low, ci.high],
+                "tci_mean": record["tci_mean"],
+                "tci_std": record["tci_std"],
+                "bme_distance_mean": record["bme_distance_mean"],
+                "train_seconds": None if train_record is None else train_record.get("seconds"),
+                "eval_seconds": record["eval_seconds"],
+                "policy_dir": _rel(plan.train_dir(t, net) / "policy", root),
+                "eval_dir": _rel(plan.eval_dir(t, m), root),
+                "seeds": record["seeds"],
+                "success_per_seed": record["success_per_seed"],
+            }
+            if m == "manidp":
+                methods[m]["scale"] = tuned[t]["result"]["chosen"]
+            totals[m]["successes"] += k
+            totals[m]["trials"] += n
+            totals[m]["tci"] += [record["tci_mean"]] * n
+        entry: dict[str, Any] = {
+            "kind": cfg.kind(t),
+            "table1": _table1(plan, t),
+            "tuning": tuned[t]["result"] if t in tuned else None,
+            "methods": methods,
+            "paired": {},
+        }
+        if "dp" in methods and "manidp" in methods:
+            test = mcnemar_exact(methods["dp"]["success_per_seed"], methods["manidp"]["success_per_seed"])
+            entry["paired"]["dp_vs_manidp"] = {
+                "n10": test.only_a,
+                "n01": test.only_b,
+                "p_value": test.p_value,
+                "significant_at_0.05": test.significant,
+            }
+        tasks[t] = entry
+    overall = {}
+    for m, tot in totals.items():
+        ci = wilson_interval(tot["successes"], tot["trials"])
+        overall[m] = {
+            "successes": tot["successes"],
+            "trials": tot["trials"],
+            "msr": tot["successes"] / tot["trials"],
+            "ci95": [ci.low, ci.high],
+            "tci_mean": sum(tot["tci"]) / len(tot["tci"]),
+        }
+    return {"config": config, "tasks": tasks, "overall": overall}
+
+
+def results_csv(results: dict[str, Any]) -> str:
+    """One row per task and method (and the overall rows, task "overall")."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    for t, entry in results["tasks"].items():
+        for m, r in entry["methods"].items():
+            writer.writerow(
+                {
+                    "task": t,
+                    "kind": entry["kind"],
+                    "method": m,
+                    "successes": r["successes"],
+                    "trials": r["trials"],
+                    "msr": r["msr"],
+                    "ci95_low": r["ci95"][0],
+                    "ci95_high": r["ci95"][1],
+                    "tci_mean": r["tci_mean"],
+                    "tci_std": r["tci_std"],
+                    "bme_distance_mean": r["bme_distance_mean"],
+                    "chosen_scale": r.get("scale"),
+                    "train_seconds": r["train_seconds"],
+                    "eval_seconds": r["eval_seconds"],
+                }
+            )
+    for m, r in results["overall"].items():
+        writer.writerow(
+            {
+                "task": "overall",
+                "method": m,
+                "successes": r["successes"],
+                "trials": r["trials"],
+                "msr": r["msr"],
+                "ci95_low": r["ci95"][0],
+                "ci95_high": r["ci95"][1],
+                "tci_mean": r["tci_mean"],
+            }
+        )
+    return buf.getvalue()
+
+
+def write_results(results: dict[str, Any], out: str | Path) -> list[Path]:
+    """OUT/results.json and OUT/results.csv (atomic), then the report (report.md / report.html) when
+    `manidp.bench.report.write_report` exists; the files written."""
+    out = Path(out)
+    written = [
+        write_json_atomic(out / "results.json", results),
+        write_text_atomic(out / "results.csv", results_csv(results)),
+    ]
+    try:
+        from manidp.bench.report import write_report
+    except ImportError:
+        return written
+    extra = write_report(results, out)
+    if isinstance(extra, list | tuple):
+        written += [Path(p) for p in extra]
+    return written
+
+
+def format_table(results: dict[str, Any]) -> str:
+    """Table II as text: per task and method MSR k/n with its 95 % interval and TCI mean ± std, the
+    chosen lambda, the paired DP-vs-ManiDP test, and the overall row."""
+    methods = list(results["overall"])
+    lines = []
+    head = f"{'task':18s}" + "".join(f"{m:>26s}" for m in methods)
+    lines += [head, "-" * len(head)]
+    for t, entry in results["tasks"].items():
+        cells = []
+        for m in methods:
+            r = entry["methods"][m]
+            cells.append(f"{r['successes']}/{r['trials']} [{r['ci95'][0]:.2f},{r['ci95'][1]:.2f}]".rjust(26))
+        lines.append(f"{t:18s}" + "".join(cells))
+        tci = "".join(
+            (f"TCI {r['tci_mean']:.3f}±{r['tci_std']:.3f}" if r["tci_std"] is not None else "").rjust(26)
+            for r in (entry["methods"][m] for m in methods)
+        )
+        lines.append(f"{'':18s}" + tci)
+        notes = []
+        if entry["tuning"] is not None:
+            tu = entry["tuning"]
+            val = ", ".join(
+                f"{s:g}: {k}/{tu['val_trials']}"
+                for s, k in zip(tu["scales"], tu["val_successes"], strict=True)
+            )
+            notes.append(f"lambda {tu['chosen']:g} chosen on validation ({val})")
+        paired = entry["paired"].get("dp_vs_manidp")
+        if paired is not None:
+            verdict = "significant" if paired["p_value"] < 0.05 else "not significant"
+            notes.append(
+                f"DP vs ManiDP paired: DP only {paired['n10']}, ManiDP only {paired['n01']}, "
+                f"exact McNemar p = {paired['p_value']:.3f} ({verdict} at 0.05)"
+            )
+        lines += [f"{'':18s}{n}" for n in notes]
+    cells = "".join(
+        f"{r['successes']}/{r['trials']} [{r['ci95'][0]:.2f},{r['ci95'][1]:.2f}]".rjust(26)
+        for r in results["overall"].values()
+    )
+    lines += ["-" * len(head), f"{'overall':18s}" + cells]
+    return "\n".join(lines)
