@@ -1,6 +1,6 @@
 # Two commands set everything up on a fresh machine:
 #   make test   creates .venv (CPU torch 2.13.0), installs manidp with its dev extras, runs the tests
-#   make demo   runs the main job on a small default and writes runs/demo/
+#   make demo   runs the main job on its small default (manidp bench --preset demo) into runs/demo/
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -28,8 +28,10 @@ lint: venv
 	$(VENV)/bin/ruff check src tests benchmarks examples
 	$(VENV)/bin/ruff format --check src tests benchmarks examples
 
+# box lifting: demonstrations, profile, DP / ManiDP / GMM-GMR, lambda on validation seeds, test table;
+# a second run reuses everything finished (the synthetic profile benchmark: manidp demo)
 demo: venv
-	$(VENV)/bin/manidp demo --out runs/demo
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_NUM_THREADS=1 MUJOCO_GL=egl $(PY) -m manidp.bench --preset demo --out runs/demo
 
 bench: venv
 	$(PY) benchmarks/spd_ops.py

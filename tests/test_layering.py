@@ -24,6 +24,9 @@ ALLOWED = {
     "viz": BASE,
     "deploy": BASE | {"spd", "learning", "robot", "manipulability", "data", "policies"},
     "client": BASE | {"deploy"},
+    # the benchmark's orchestration: every layer below the CLI
+    "bench": BASE
+    | {"spd", "learning", "robot", "manipulability", "data", "sim", "policies", "train", "eval", "viz"},
 }
 
 

@@ -5,58 +5,13 @@ import json
 import shutil
 
 import pytest
-import torch
 
 from manidp.bench import jobs, pipeline
-from manidp.bench.config import BenchConfig, TrainSettings
 from manidp.bench.pipeline import run_bench
 from manidp.bench.results import format_table
 from manidp.errors import ResumeError
 
-TIMING = ("train_seconds", "eval_seconds")
-
-
-def tiny_config(**changes) -> BenchConfig:
-    small = {"steps": 2, "batch_size": 4, "warmup_steps": 0, "checkpoint_every": 2}
-    cfg = BenchConfig(
-        preset="custom",
-        tasks=("box_lifting",),
-        methods=("act", "dp", "gmr", "manidp"),
-        n_demos=2,
-        demo_posture="compatible",
-        trials=2,
-        val_trials=1,
-        scales=(0.0, 0.5),
-        profile_components=2,
-        gmr_components=2,
-        dp=TrainSettings(**small, policy_overrides={"down_dims": [8, 16]}),
-        act=TrainSettings(**small, policy_overrides={"dim_model": 16, "n_heads": 2, "dim_feedforward": 32}),
-        eval_chunk=2,
-        videos=0,
-        workers=1,
-        threads=1,
-        plots=False,
-    )
-    return cfg.with_changes(**changes)
-
-
-def without_timing(results):
-    """results.json's content less the recorded wall times (which no two runs share)."""
-    out = json.loads(json.dumps(results))
-    for entry in out["tasks"].values():
-        for r in entry["methods"].values():
-            for key in TIMING:
-                r.pop(key)
-    return out
-
-
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory):
-    threads = torch.get_num_threads()
-    out = tmp_path_factory.mktemp("bench") / "run"
-    results = run_bench(tiny_config(), out)
-    torch.set_num_threads(threads)
-    return out, results
+from .tiny import TIMING, tiny_config, without_timing
 
 
 def test_end_to_end_schema(finished):
@@ -118,6 +73,9 @@ def test_other_settings_are_refused(finished, tmp_path):
 
 
 def test_killed_run_resumes_to_identical_results(finished, tmp_path, monkeypatch):
+    """Killed during the evaluations, then rerun: the finished chunks are not redone, and the
+    results equal the first run's (the same checkpoints and seeds give the same results.json, its
+    recorded wall times aside)."""
     out, results = finished
     for part in ("demos", "profile", "train"):  # the same inputs (training is tested on its own)
         shutil.copytree(out / "box_lifting" / part, tmp_path / "box_lifting" / part)
@@ -143,22 +101,22 @@ def test_killed_run_resumes_to_identical_results(finished, tmp_path, monkeypatch
     assert without_timing(again) == without_timing(results)
 
 
-def test_same_checkpoints_and_seeds_give_identical_results(finished, tmp_path):
-    out, results = finished
-    for part in ("demos", "profile", "train"):
-        shutil.copytree(out / "box_lifting" / part, tmp_path / "box_lifting" / part)
-    again = run_bench(tiny_config(methods=("dp", "manidp")), tmp_path)
-    for m in ("dp", "manidp"):
-        a, b = (
-            dict(again["tasks"]["box_lifting"]["methods"][m]),
-            dict(results["tasks"]["box_lifting"]["methods"][m]),
-        )
-        for key in TIMING:
-            a.pop(key), b.pop(key)
-        assert a == b
-    assert again["tasks"]["box_lifting"]["tuning"] == results["tasks"]["box_lifting"]["tuning"]
-
-
 def test_choose_scale_breaks_ties_towards_the_smallest():
     assert pipeline.choose_scale([0.0, 0.5, 1.0], [3, 5, 5]) == 0.5
     assert pipeline.choose_scale([1.0, 0.0, 0.5], [4, 4, 2]) == 0.0
+
+
+def test_sweep_reuses_the_validation_episodes(finished, monkeypatch):
+    from manidp.bench.sweep import run_sweep
+
+    out, results = finished
+    calls = []
+    monkeypatch.setattr(jobs, "eval_job", lambda *a, **k: calls.append(1))
+    data = run_sweep(tiny_config(plots=True), out, [0.0, 0.5])
+    assert calls == []  # the tuning stage's episodes at these scales are reused
+    row, tuning = data["tasks"]["box_lifting"], results["tasks"]["box_lifting"]["tuning"]
+    assert row["scales"] == tuning["scales"] and row["successes"] == tuning["val_successes"]
+    assert row["tci"] == tuning["val_tci"]
+    for name in ("sweep.json", "sweep.csv", "sweep.png"):
+        assert (out / "sweep" / name).stat().st_size > 0
+    assert len((out / "sweep" / "sweep.csv").read_text().splitlines()) == 1 + 2

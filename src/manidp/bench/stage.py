@@ -54,7 +54,7 @@ def check_stage(folder: str | Path, stage: str, settings: dict[str, Any]) -> dic
     wanted = _canonical(settings)
     if record["stage"] != stage or record["settings"] != wanted:
         diff = _differences(record["settings"], wanted) if record["stage"] == stage else []
-        detail = "; ".join(diff[:4]) + (" ..." if len(diff) > 4 else "") or f"stage {record['stage']!r}"
+        detail = "; ".join(diff[:4]) + (" ..." if len(diff) > 4 else "") or f"not the {stage} stage"
         raise ResumeError(
             f"{folder} holds the {record['stage']} stage of a bench run with other settings ({detail}); "
             "use another --out, or delete that folder to redo it"
