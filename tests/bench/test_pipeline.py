@@ -11,7 +11,7 @@ from manidp.bench.pipeline import run_bench
 from manidp.bench.results import format_table
 from manidp.errors import ResumeError
 
-from .tiny import TIMING, tiny_config, without_timing
+from .tiny import tiny_config, without_timing
 
 
 def test_end_to_end_schema(finished):
