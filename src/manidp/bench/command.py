@@ -1,7 +1,7 @@
 """The `bench` sub-command: `add_parser(subparsers)` registers it, `run(args)` runs it.
 
     manidp bench --preset demo|full [--tasks T1,T2] [--methods act,dp,gmr,manidp] [--trials N]
-                 [--device cpu|cuda] [--out DIR] [--workers N] [--ray [ADDRESS]]
+                 [--device cpu|cuda] [--out DIR] [--workers N] [--threads N] [--ray [ADDRESS]]
     manidp bench --sweep scale=0,0.1,0.25,0.5,1,2 --tasks T1,T2 [--out DIR]
 
 Expected failures raise ManidpError (the command's caller prints one line and exits 2); bad flags
@@ -95,6 +95,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "--workers", type=positive_int, default=None, help="parallel processes (default: the cores)"
     )
     p.add_argument(
+        "--threads",
+        type=positive_int,
+        default=None,
+        help="threads per job (default: the cores divided by the jobs that run at once; evaluations 1)",
+    )
+    p.add_argument(
         "--ray",
         nargs="?",
         const="",
@@ -117,7 +123,12 @@ def run(args: argparse.Namespace) -> int:
     """Run the benchmark (or the sweep) for parsed arguments; the exit status."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     cfg = preset(args.preset, args.device).with_changes(
-        tasks=args.tasks, methods=args.methods, trials=args.trials, workers=args.workers, ray=args.ray
+        tasks=args.tasks,
+        methods=args.methods,
+        trials=args.trials,
+        workers=args.workers,
+        threads=args.threads,
+        ray=args.ray,
     )
     if args.device == "cuda":
         import torch

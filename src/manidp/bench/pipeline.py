@@ -263,6 +263,7 @@ def prepare_networks(plan: Plan, executor: LocalExecutor | RayExecutor, nets: tu
             f"{t}/demos",
             jobs.demos_job,
             {"folder": str(plan.demos_dir(t)), "settings": plan.demos_settings(t), "workers": demo_workers},
+            max_threads=1,  # the simulation is single-threaded; its worker processes share the cores
         )
         for t in cfg.tasks
         if check_stage(plan.demos_dir(t), "demos", plan.demos_settings(t)) is None
