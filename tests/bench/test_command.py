@@ -84,3 +84,13 @@ def test_stage_records(tmp_path):
     assert check_stage(tmp_path, "demos", settings)["result"] == {"episodes": 2}
     with pytest.raises(ResumeError, match="profile"):
         check_stage(tmp_path, "profile", settings)
+
+
+def test_cuda_without_a_gpu_is_one_line(capsys, tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    rc, out, err = run(["--device", "cuda", "--out", tmp_path / "b"], capsys)
+    assert rc == 2 and out == ""
+    assert err.startswith("manidp bench: error: --device cuda") and len(err.strip().splitlines()) == 1
