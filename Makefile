@@ -29,9 +29,9 @@ lint: venv
 	$(VENV)/bin/ruff format --check src tests benchmarks examples
 
 # box lifting: demonstrations, profile, DP / ManiDP / GMM-GMR, lambda on validation seeds, test table;
-# a second run reuses everything finished (the synthetic profile benchmark: manidp demo)
+# a second run reuses everything finished (the synthetic profile benchmark: manidp demo --profiles)
 demo: venv
-	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_NUM_THREADS=1 MUJOCO_GL=egl $(PY) -m manidp.bench --preset demo --out runs/demo
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_NUM_THREADS=1 MUJOCO_GL=egl $(PY) -m manidp demo
 
 bench: venv
 	$(PY) benchmarks/spd_ops.py

@@ -29,7 +29,7 @@ def test_fit_reports_bad_input_clearly(tmp_path, capsys):
 
 @pytest.mark.parametrize(
     "command",
-    ["synth-bme", "fit-bme", "demo", "synth-episode", "analyze", "demos", "validate-task", "render"],
+    ["bench", "synth-bme", "fit-bme", "demo", "synth-episode", "analyze", "demos", "validate-task", "render"],
 )
 def test_every_command_has_help(command):
     parser = build_parser()

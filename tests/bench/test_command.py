@@ -2,16 +2,16 @@
 
 import pytest
 
-from manidp.bench.__main__ import build_parser, main
 from manidp.bench.config import BenchConfig, preset
 from manidp.bench.stage import check_stage, finish_stage, start_stage
+from manidp.cli import build_parser, main
 from manidp.errors import InvalidInputError, ResumeError
 from manidp.sim.tasks import TASKS
 
 
 def run(argv, capsys):
     try:
-        rc = main([str(a) for a in argv])
+        rc = main(["bench", *(str(a) for a in argv)])
     except SystemExit as exc:
         rc = exc.code
     out, err = capsys.readouterr()

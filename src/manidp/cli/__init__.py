@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from manidp import __version__
 from manidp.cli import (
     analysis,
+    bench,
     conversion,
     deployment,
     evaluation,
@@ -19,7 +20,7 @@ from manidp.cli import (
 from manidp.cli.args import CommandParser
 from manidp.errors import ManidpError
 
-GROUPS = (profiles, analysis, simulation, training, evaluation, deployment, conversion)
+GROUPS = (bench, profiles, analysis, simulation, training, evaluation, deployment, conversion)
 
 
 def build_parser() -> CommandParser:

@@ -71,31 +71,16 @@ def _cmd_fit_bme(args: argparse.Namespace) -> int:
 
 
 def _fit_bme_from_episodes(args: argparse.Namespace) -> int:
-    from manidp.data.expert_profile import fit_expert_profile, load_profile_demos, reproduction_mra
+    from manidp.data.expert_profile import fit_profile_from_episodes
 
     if args.method != "spd":
         raise ManidpError("--data fits the SPD-GMR expert profile; --method euclidean needs --npz")
-    demos = load_profile_demos(
-        args.data, args.robot, args.kind, args.select, args.episodes, args.source, args.shift, args.format
-    )
-    model = fit_expert_profile(demos, args.components, args.reg)
+    model, demos, summary = fit_profile_from_episodes(
+        args.data, args.robot, args.kind, args.select, args.episodes, args.components, args.reg,
+        args.source, args.shift, args.format,
+    )  # fmt: skip
     model.save(args.out)
-    per_demo = reproduction_mra(model, demos)
-    summary = {
-        "model": str(args.out),
-        "kind": args.kind,
-        "robot": args.robot,
-        "source": demos.source,
-        "shift": demos.shift,
-        "episodes": [f.name for f in demos.files],
-        "mean_tci": demos.mean_tci,
-        "n_samples": int(sum(len(t) for t in demos.t)),
-        "em_iterations": model.n_iter_,
-        "converged": model.converged_,
-        "mra_mean": float(np.mean(per_demo)),
-        "mra_std": float(np.std(per_demo)),
-        "mra_per_demo": per_demo,
-    }
+    summary = {"model": str(args.out), **summary}
     if args.plot:
         from manidp.viz import plot_eigenvalue_profiles
 
@@ -114,15 +99,13 @@ def _fit_bme_from_episodes(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
+def run_profile_demo(out: Path, demos: int, components: int, seed: int, plots: bool) -> int:
+    """`manidp demo --profiles`: the synthetic profile-learning benchmark (Table I's method on
+    synthetic BMEs: SPD-GMR against flat GMM-GMR)."""
     from manidp.eval import ProfileBenchmarkConfig, run_profile_benchmark
 
     cfg = ProfileBenchmarkConfig(
-        out=Path(args.out),
-        n_demos=args.demos,
-        n_components=args.components,
-        seed=args.seed,
-        plots=not args.no_plots,
+        out=Path(out), n_demos=demos, n_components=components, seed=seed, plots=plots
     )
     results = run_profile_benchmark(cfg)
     print(f"\nMRA (mean ± std over {cfg.n_demos} demonstrations), K = {cfg.n_components}:")
@@ -218,22 +201,3 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output model file (.json)")
     p.add_argument("--plot", type=Path, default=None, help="also write a PNG of the eigenvalue profiles")
     p.set_defaults(func=_cmd_fit_bme)
-
-    p = sub.add_parser(
-        "demo",
-        help="run the main job on its small default (profile-learning benchmark)",
-        description="Synthetic demonstrations -> SPD-GMR and flat GMM-GMR -> MRA table and pictures.",
-    )
-    p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
-    p.add_argument(
-        "--demos",
-        type=positive_int,
-        default=5,
-        help="demonstrations per scenario (default 5, as in the paper)",
-    )
-    p.add_argument(
-        "--components", type=positive_int, default=5, help="GMM components (default 5, as in the paper)"
-    )
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
-    p.add_argument("--no-plots", action="store_true", help="skip the pictures")
-    p.set_defaults(func=_cmd_demo)

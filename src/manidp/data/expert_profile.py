@@ -215,17 +215,22 @@ def fit_profile_from_episodes(
     episodes: list[str] | None = None,
     n_components: int = 5,
     reg: float = 1e-4,
+    source: str | None = None,
+    shift: int | None = None,
+    format: str | None = None,
 ) -> tuple[SPDGMM, ProfileDemos, dict]:
     """Select the demonstrations of `folder`, fit the expert profile and score its reproduction
     (`manidp fit-bme --data`, `manidp bench`): (model, demos, summary) with the summary naming
     the episodes, their mean TCI, the sample count, the EM iterations and the MRA per
     demonstration (mean and population std)."""
-    demos = load_profile_demos(folder, robot, kind, select, episodes)
+    demos = load_profile_demos(folder, robot, kind, select, episodes, source, shift, format)
     model = fit_expert_profile(demos, n_components, reg)
     per_demo = reproduction_mra(model, demos)
     summary = {
         "kind": kind,
         "robot": robot,
+        "source": demos.source,
+        "shift": demos.shift,
         "episodes": [f.name for f in demos.files],
         "mean_tci": demos.mean_tci,
         "n_samples": int(sum(len(t) for t in demos.t)),

@@ -1,4 +1,4 @@
-"""The `bench` sub-command: `add_parser(subparsers)` registers it, `run(args)` runs it.
+"""`bench` and `demo`: the paper's Tables I and II in simulation, and the main job on its small default.
 
     manidp bench --preset demo|full [--tasks T1,T2] [--methods act,dp,gmr,manidp] [--trials N]
                  [--device cpu|cuda] [--out DIR] [--workers N] [--threads N] [--ray [ADDRESS]]
@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from manidp.bench.config import DEVICES, METHODS, PRESETS, preset
+from manidp.cli.args import nonnegative_int, positive_int
 from manidp.errors import InvalidInputError
 from manidp.sim.tasks import TASKS
 
@@ -42,16 +43,6 @@ def method_list(text: str) -> tuple[str, ...]:
     return _names(text, METHODS, "methods")
 
 
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
 def sweep_spec(text: str) -> list[float]:
     """'scale=0,0.5,1' -> [0.0, 0.5, 1.0]."""
     from manidp.bench.sweep import parse_sweep
@@ -60,6 +51,44 @@ def sweep_spec(text: str) -> list[float]:
         return parse_sweep(text)
     except InvalidInputError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add `bench` and `demo` to the `manidp` parser."""
+    add_parser(subparsers)
+    p = subparsers.add_parser(
+        "demo",
+        help="run the main job on its small default: manidp bench --preset demo (box lifting)",
+        description="The benchmark's demo preset (box lifting: DP, ManiDP and GMM-GMR, lambda on "
+        "validation seeds, the test table and runs/demo/report.html); with --profiles the synthetic "
+        "profile-learning benchmark instead (SPD-GMR vs flat GMM-GMR on synthetic BMEs, seconds).",
+    )
+    p.add_argument("--profiles", action="store_true", help="the synthetic profile benchmark instead")
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default runs/demo, runs/demo_profiles)"
+    )
+    p.add_argument(
+        "--demos", type=positive_int, default=5, help="--profiles: demonstrations per scenario (5)"
+    )
+    p.add_argument(
+        "--components", type=positive_int, default=5, help="--profiles: GMM components (default 5)"
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="--profiles: random seed (default 0)")
+    p.add_argument("--no-plots", action="store_true", help="--profiles: skip the pictures")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    if args.profiles:
+        from manidp.cli.profiles import run_profile_demo
+
+        out = args.out or Path("runs/demo_profiles")
+        return run_profile_demo(out, args.demos, args.components, args.seed, not args.no_plots)
+    bench = argparse.Namespace(
+        preset="demo", tasks=None, methods=None, trials=None, device="cpu", workers=None, threads=None,
+        ray=None, sweep=None, out=args.out or Path("runs/demo"),
+    )  # fmt: skip
+    return run(bench)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
