@@ -59,16 +59,10 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _policy_source(args: argparse.Namespace) -> dict[str, str | None]:
-    """What an evaluation's records depend on beyond the policy's name: fingerprints of the policy
-    folder's files and of the --profile file, and the guidance switch."""
-    from manidp.utils.io import files_fingerprint
+    """What the records depend on beyond the policy's name (`manidp.eval.policy_eval.policy_source`)."""
+    from manidp.eval.policy_eval import policy_source
 
-    files = sorted(p for p in Path(args.policy).iterdir() if p.is_file() and not p.name.startswith("."))
-    return {
-        "policy_files_sha256": files_fingerprint(files),
-        "profile_sha256": files_fingerprint([args.profile]) if args.profile is not None else None,
-        "guidance": args.guidance,
-    }
+    return policy_source(args.policy, args.profile, args.guidance)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
