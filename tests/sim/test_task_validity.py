@@ -1,10 +1,9 @@
 """DESIGN's validity test of a benchmark task: posture decides success, and the TCI says so; and
 its mechanism: the incompatible expert succeeds once the task's deciding limit is raised tenfold.
 
-The default suite runs a few episodes per task (and the plug-removal mechanism on 5 seeds); the
+The default suite runs one seed per policy and task (and the plug-removal mechanism on 3 seeds); the
 slow-marked tests run the full check, with the mechanism checks, on 50 seeds."""
 
-import numpy as np
 import pytest
 
 from manidp import sim
@@ -26,13 +25,16 @@ def _check(result: dict, compatible: float, incompatible: float) -> None:
 
 @pytest.mark.parametrize("task", TASKS)
 def test_task_validity_quick(task):
-    _check(validate_task(ValidationConfig(task, episodes=3, replays=2), progress=False), 2 / 3, 1 / 3)
+    """One seed per policy and one replay (the default suite's budget): the compatible expert
+    succeeds, the incompatible one, doing nothing and the random walk fail."""
+    _check(validate_task(ValidationConfig(task, episodes=1, replays=1), progress=False), 1.0, 0.0)
 
 
-def test_plug_removal_mechanism_on_5_seeds():
+def test_plug_removal_mechanism_on_3_seeds():
     """Compatible succeeds, a random walk fails, the steep expert fails with the torque limits and
-    succeeds with them raised tenfold (the grasp weld no longer engages on a mere touch)."""
-    seeds = [VALIDATION_SEED + i for i in range(5)]
+    succeeds with them raised tenfold (the grasp weld no longer engages on a mere touch): on each
+    of 3 seeds (the default suite's budget; the slow test checks 50)."""
+    seeds = [VALIDATION_SEED + i for i in range(3)]
     plain, strong = sim.make("plug_removal"), sim.make("plug_removal", torque_scale=10.0)
     try:
         good = [
@@ -49,8 +51,8 @@ def test_plug_removal_mechanism_on_5_seeds():
     finally:
         plain.close()
         strong.close()
-    assert np.mean(good) >= 0.8 and np.mean(steep) <= 0.2
-    assert np.mean(rescued) >= 0.8 and not any(walk)
+    assert all(good) and not any(steep)
+    assert all(rescued) and not any(walk)
 
 
 @pytest.mark.slow
