@@ -62,6 +62,8 @@ class BenchConfig:
     guidance_variant: str = "mean"
     profile_select: str = "best-tci:5"
     profile_components: int = 5
+    profile_source: str | None = None  # "actions" / "qpos"; None: manidp.data.expert_profile's default
+    profile_shift: int | None = None  # control steps; None: the default
     gmr_components: int = 5
     dp: TrainSettings = field(default_factory=lambda: TrainSettings(steps=3000))
     act: TrainSettings = field(default_factory=lambda: TrainSettings(steps=1000, warmup_steps=100))
@@ -119,6 +121,16 @@ class BenchConfig:
             raise InvalidInputError(f"scales must be finite numbers >= 0, got {list(self.scales)}")
         if len(set(self.scales)) != len(self.scales):
             raise InvalidInputError(f"scales must be distinct, got {list(self.scales)}")
+        if self.profile_source not in (None, "actions", "qpos"):
+            raise InvalidInputError(
+                f"profile_source must be 'actions', 'qpos' or None, got {self.profile_source!r}"
+            )
+        if self.profile_shift is not None and (
+            not isinstance(self.profile_shift, int) or self.profile_shift < 0
+        ):
+            raise InvalidInputError(
+                f"profile_shift must be an integer >= 0 or None, got {self.profile_shift!r}"
+            )
         if self.demo_posture not in POSTURE_CHOICES:
             raise InvalidInputError(
                 f"demo_posture must be one of {list(POSTURE_CHOICES)}, got {self.demo_posture!r}"

@@ -59,7 +59,13 @@ def profile_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[s
     if done is not None:
         return done
     model, _, summary = fit_profile_from_episodes(
-        demos_dir, ROBOT, settings["kind"], settings["select"], n_components=settings["components"]
+        demos_dir,
+        ROBOT,
+        settings["kind"],
+        settings["select"],
+        n_components=settings["components"],
+        source=settings.get("source"),
+        shift=settings.get("shift"),
     )
     model.save(Path(folder) / "profile.json")
     write_json_atomic(Path(folder) / "fit_summary.json", summary)

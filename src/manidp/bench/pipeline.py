@@ -30,6 +30,7 @@ from manidp.bench import jobs
 from manidp.bench.config import BenchConfig
 from manidp.bench.executor import Job, LocalExecutor, RayExecutor, make_executor
 from manidp.bench.stage import check_stage, finish_stage, read_stage, start_stage
+from manidp.data.expert_profile import DEFAULT_SHIFT, DEFAULT_SOURCE
 from manidp.errors import InvalidInputError
 from manidp.eval.policy_eval import load_records, plot_summary, summarize
 from manidp.sim.tasks import TASKS
@@ -83,6 +84,9 @@ class Plan:
             "robot": jobs.ROBOT,
             "select": self.cfg.profile_select,
             "components": self.cfg.profile_components,
+            # explicit, so a later change of the library's default is a settings change, not silent
+            "source": DEFAULT_SOURCE if self.cfg.profile_source is None else self.cfg.profile_source,
+            "shift": DEFAULT_SHIFT if self.cfg.profile_shift is None else self.cfg.profile_shift,
         }
 
     def train_settings(self, task: str, net: str) -> dict[str, Any]:
