@@ -41,6 +41,7 @@ def test_selection_rules_and_profile(tmp_path, folder):
     # t = step / fps seconds; BMEs computed from qpos equal the stored ones
     assert np.allclose(demos.t[1], np.arange(25) * 0.1)
     stored = load_profile_demos(folder, robot=None, episodes=names)
+    assert demos.source == "actions" and stored.source == "qpos"  # without a robot: the stored BMEs
     assert all(np.allclose(a, b, atol=1e-12) for a, b in zip(demos.bme, stored.bme, strict=True))
     first = load_profile_demos(folder, robot="aloha", select="first:2")
     assert [f.name for f in first.files] == names[:2]
@@ -106,6 +107,8 @@ def test_profile_sources_actions_and_time_shift(tmp_path):
     assert len(shifted.t[0]) == 22 and np.allclose(shifted.t[0], np.arange(22) * 0.1)
     assert np.allclose(shifted.bme[0], bam(q)[2:])
     plain = load_profile_demos(tmp_path, "aloha", episodes=names, source="qpos")
+    default = load_profile_demos(tmp_path, "aloha", episodes=names)  # the default: the actions
+    assert default.source == "actions" and np.allclose(default.bme[0], acts.bme[0])
     assert np.allclose(plain.bme[0], bam(q))
     # the shift brings the measured BMEs toward the actions' (the roll), not all the way (the offset)
     d_plain = np.abs(plain.bme[0][:-1] - acts.bme[0][:-1]).sum()

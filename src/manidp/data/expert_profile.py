@@ -32,8 +32,18 @@ from manidp.manipulability.metrics import mra
 from manidp.robot.dual_arm import DualArm
 
 SOURCES = ("actions", "qpos")
-DEFAULT_SOURCE = "qpos"
-"""The profile source of `load_profile_demos` (and `manidp fit-bme --data`) when none is given."""
+DEFAULT_SOURCE = "actions"
+"""The profile source of `load_profile_demos` (and `manidp fit-bme --data`) when none is given.
+
+"actions" was chosen on validation seeds (box lifting, seeds 40000-40079, the default guidance
+scale, profiles of the best-TCI five of 100 mixed-posture demonstrations, two DP checkpoints:
+trained on 100 compatible / on the 100 mixed-posture demonstrations): ManiDP with the actions'
+profile succeeded in 77/80 / 71/80, with the measured joints' profile in 74/80 / 70/80 (shift 0
+and 1 alike), DP in 65/80 / 66/80; no episode succeeded with a qpos profile and failed with the
+actions' one (+3/-0 and +1/-0 discordant). The differences between the targets are not
+significant (exact McNemar p = 0.25 and 1.0): the actions' profile is kept because it describes
+the quantity the guidance evaluates and did no worse. See benchmarks/guidance_target_eval.py.
+"""
 DEFAULT_SHIFT = 0
 
 
@@ -111,10 +121,12 @@ def load_profile_demos(
     `select`. `source` "actions" computes the BMEs (kind "bam" or "brm") of /action with `robot`
     (required); "qpos" those of /observations/qpos with `robot`, or without it reads the files'
     /observations/bme. `shift` N >= 0 puts the BME of step i + N at time i / fps. None takes
-    DEFAULT_SOURCE / DEFAULT_SHIFT."""
+    DEFAULT_SOURCE / DEFAULT_SHIFT; without `robot` the only BMEs there are the stored ones (of
+    qpos), so source None then means "qpos"."""
     if kind not in ("bam", "brm"):
         raise InvalidInputError(f"kind must be 'bam' or 'brm', got {kind!r}")
-    source = DEFAULT_SOURCE if source is None else source
+    if source is None:
+        source = DEFAULT_SOURCE if robot is not None else "qpos"
     shift = DEFAULT_SHIFT if shift is None else shift
     if source not in SOURCES:
         raise InvalidInputError(f"source must be one of {SOURCES}, got {source!r}")

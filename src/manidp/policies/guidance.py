@@ -15,6 +15,12 @@ g is clipped by value (the authors' implementation) or by norm before scaling. q
 joints of the un-normalised action k; B is BAM or BRM; B_hat(t_k) is the SPD-GMR profile at the
 time of step k: t_k = (episode_step - n_obs_steps + 1 + k) * dt seconds, clamped to the profile's
 time range (the phase of the step along the demonstrations).
+
+The profile should describe what is guided: the BMEs of the demonstrations' actions (servo
+setpoints, offset from the measured joints by Kp^-1 J^T f where a task pushes), as
+`manidp.data.expert_profile.load_profile_demos` fits by default (source "actions"); a profile of
+the measured joints is offset from them by d^2 of about 0.018 per step on box lifting and 0.026
+on plate wiping (benchmarks/guidance_target_demos.py).
 """
 
 from __future__ import annotations
