@@ -160,7 +160,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=["actions", "qpos"],
         default=None,
         help="with --data: the BMEs of the commanded /action (what the guidance evaluates) or of the "
-        "measured qpos (default: manidp.data.expert_profile.DEFAULT_SOURCE)",
+        "measured qpos (default: actions with --robot, else the files' stored qpos BMEs)",
     )
     p.add_argument(
         "--shift",
