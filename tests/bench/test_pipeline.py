@@ -31,6 +31,9 @@ def test_end_to_end_schema(finished):
         assert (out / r["eval_dir"] / "summary.json").exists()
         lines = (out / r["eval_dir"] / "episodes.jsonl").read_text().splitlines()
         assert [json.loads(line)["seed"] for line in lines] == [30000, 30001]
+        summary = json.loads((out / r["eval_dir"] / "summary.json").read_text())
+        assert r["capacity_margin_min_mean"] == summary["capacity_margin_min_mean"]  # the uncapped column
+        assert r["tci_normalized_mean"] == summary["tci_normalized_mean"]
     tuning = task["tuning"]
     assert tuning["scales"] == [0.0, 0.5] and tuning["val_trials"] == 1
     assert tuning["chosen"] in tuning["scales"]

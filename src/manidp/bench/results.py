@@ -24,6 +24,7 @@ from __future__ import annotations
 import csv
 import inspect
 import io
+import json
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,8 @@ from manidp.utils.io import write_json_atomic, write_text_atomic
 RUNTIME_KEYS = ("workers", "threads", "ray")
 CSV_FIELDS = (
     "task", "kind", "method", "successes", "trials", "msr", "ci95_low", "ci95_high", "tci_mean", "tci_std",
-    "bme_distance_mean", "chosen_scale", "train_seconds", "eval_seconds",
+    "bme_distance_mean", "capacity_margin_min_mean", "tci_normalized_mean", "chosen_scale", "train_seconds",
+    "eval_seconds",
 )  # fmt: skip
 
 
@@ -58,6 +60,25 @@ def _table1(plan: Any, task: str) -> Any:
     }
     params = inspect.signature(fn).parameters
     return fn(**{k: v for k, v in offer.items() if k in params})
+
+
+TASK_COLUMNS = (
+    "capacity_margin_min_mean",
+    "capacity_margin_min_std",
+    "capacity_margin_mean",
+    "capacity_margin_std",
+    "tci_normalized_mean",
+    "tci_normalized_std",
+)
+"""The columns beside the capped TCI (issue 13): the uncapped capacity margin over the steps
+where the task pushes (its minimum and mean) and the paper's normalised TCI, from summary.json."""
+
+
+def _task_columns(eval_dir: Path) -> dict[str, float | None]:
+    """TASK_COLUMNS of an evaluation's summary.json (None where it has none: older evaluations)."""
+    path = Path(eval_dir) / "summary.json"
+    summary = json.loads(path.read_text()) if path.exists() else {}
+    return {k: summary.get(k) for k in TASK_COLUMNS}
 
 
 def _rel(path: Path, root: Path) -> str:
@@ -95,6 +116,7 @@ def build_results(plan: Any, evals: dict[str, dict[str, dict]], tuned: dict[str,
                 "seeds": record["seeds"],
                 "success_per_seed": record["success_per_seed"],
             }
+            methods[m] |= _task_columns(plan.eval_dir(t, m))
             if m == "manidp":
                 methods[m]["scale"] = tuned[t]["result"]["chosen"]
             totals[m]["successes"] += k
@@ -149,6 +171,8 @@ def results_csv(results: dict[str, Any]) -> str:
                     "tci_mean": r["tci_mean"],
                     "tci_std": r["tci_std"],
                     "bme_distance_mean": r["bme_distance_mean"],
+                    "capacity_margin_min_mean": r.get("capacity_margin_min_mean"),
+                    "tci_normalized_mean": r.get("tci_normalized_mean"),
                     "chosen_scale": r.get("scale"),
                     "train_seconds": r["train_seconds"],
                     "eval_seconds": r["eval_seconds"],
@@ -206,6 +230,16 @@ def format_table(results: dict[str, Any]) -> str:
             for r in (entry["methods"][m] for m in methods)
         )
         lines.append(f"{'':18s}" + tci)
+        margin = "".join(
+            (
+                f"margin {r['capacity_margin_min_mean']:.3f}"
+                if r.get("capacity_margin_min_mean") is not None
+                else ""
+            ).rjust(26)
+            for r in (entry["methods"][m] for m in methods)
+        )
+        if margin.strip():
+            lines.append(f"{'':18s}" + margin)
         notes = []
         if entry["tuning"] is not None:
             tu = entry["tuning"]
