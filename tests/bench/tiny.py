@@ -38,4 +38,8 @@ def without_timing(results):
         for r in entry["methods"].values():
             for key in TIMING:
                 r.pop(key)
+        for method in (entry.get("table1") or {}).get("methods", {}).values():
+            for score in method.values():
+                if isinstance(score, dict):
+                    score.pop("fit_regress_seconds", None)
     return out

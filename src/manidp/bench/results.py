@@ -22,7 +22,6 @@ else is a function of the settings, checkpoints and seeds (the same ones give th
 from __future__ import annotations
 
 import csv
-import inspect
 import io
 import json
 from pathlib import Path
@@ -39,27 +38,23 @@ CSV_FIELDS = (
 )  # fmt: skip
 
 
-def _table1(plan: Any, task: str) -> Any:
-    """`manidp.bench.report.table1_for_task` when that module exists (called with the arguments
-    its signature names among task, kind, demos_dir, profile_path, profile_dir, task_dir, out), else None."""
-    try:
-        from manidp.bench import report
-    except ImportError:
-        return None
-    fn = getattr(report, "table1_for_task", None)
-    if fn is None:
-        return None
-    offer = {
-        "task": task,
-        "kind": plan.cfg.kind(task),
-        "demos_dir": plan.demos_dir(task),
-        "profile_path": plan.profile_path(task),
-        "profile_dir": plan.profile_dir(task),
-        "task_dir": plan.task_dir(task),
-        "out": plan.out,
-    }
-    params = inspect.signature(fn).parameters
-    return fn(**{k: v for k, v in offer.items() if k in params})
+def _table1(plan: Any, task: str) -> dict[str, Any]:
+    """Table I of one task: SPD-GMR against flat GMM-GMR on the expert BMEs of its demonstrations
+    (`manidp.bench.table1.table1_for_task`, the same 5 demonstrations as the profile)."""
+    from manidp.bench.table1 import table1_for_task
+
+    path = plan.task_dir(task) / "table1.json"  # computed once: its timings would differ on a rerun
+    settings = plan.profile_settings(task)
+    if path.exists():
+        stored = json.loads(path.read_text())
+        if stored.get("settings") == settings:
+            return stored["table1"]
+    table = table1_for_task(
+        plan.demos_dir(task), plan.cfg.kind(task), plan.cfg.profile_components, select=plan.cfg.profile_select
+    )
+    table["demos_dir"] = _rel(plan.demos_dir(task), plan.out)  # relative, as every path of the results
+    write_json_atomic(path, {"settings": settings, "table1": table})
+    return table
 
 
 TASK_COLUMNS = (
