@@ -38,13 +38,17 @@ def test_bad_counts_are_refused(bad):
         thread_env(bad)
 
 
-def test_limit_threads_sets_torch_and_the_environment(monkeypatch):
-    before = torch.get_num_threads()
-    for name in THREAD_ENV:
+def test_limit_threads_sets_torch_numba_and_the_environment(monkeypatch):
+    import numba
+
+    before, numba_before = torch.get_num_threads(), numba.get_num_threads()
+    pools = [name for name in THREAD_ENV if name != "NUMBA_NUM_THREADS"]  # numba's is fixed per process
+    for name in pools:
         monkeypatch.setenv(name, "8")
     try:
         assert limit_threads(1) == 1
-        assert torch.get_num_threads() == 1
-        assert all(os.environ[name] == "1" for name in THREAD_ENV)
+        assert torch.get_num_threads() == 1 and numba.get_num_threads() == 1
+        assert all(os.environ[name] == "1" for name in pools)
     finally:
         torch.set_num_threads(before)
+        numba.set_num_threads(numba_before)

@@ -53,8 +53,11 @@ def thread_env(threads: int) -> dict[str, str]:
 def limit_threads(threads: int) -> int:
     """Cap this process at `threads` threads: torch's intra-op pool, the environment variables that
     later-started pools (and child processes) read, and numba's pool if numba is loaded. Returns
-    `threads`. Meant as the first call of a worker process."""
-    os.environ.update(thread_env(threads))
+    `threads`. Meant as the first call of a worker process.
+
+    NUMBA_NUM_THREADS is left as it is in this process: numba re-reads it and refuses any value
+    other than the one its pool was launched with; its active thread count is set instead."""
+    os.environ.update({k: v for k, v in thread_env(threads).items() if k != "NUMBA_NUM_THREADS"})
     import torch
 
     torch.set_num_threads(threads)
