@@ -116,3 +116,24 @@ def test_fit_bme_takes_a_lerobot_dataset_and_a_profile_source(native, tmp_path, 
     a, b = SPDGMM.load(tmp_path / "native.json"), SPDGMM.load(tmp_path / "lerobot.json")
     grid = np.linspace(0, 1.9, 5)
     np.testing.assert_allclose(a.regress(grid)[0], b.regress(grid)[0], rtol=1e-9, atol=1e-12)
+
+
+def test_train_threads_caps_this_process(native, tmp_path):
+    before = torch.get_num_threads()
+    try:
+        rc = main(
+            [
+                "train",
+                "--data",
+                str(native),
+                "--policy",
+                "gmr",
+                "--threads",
+                "1",
+                "--out",
+                str(tmp_path / "g"),
+            ]
+        )
+        assert rc == 0 and torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)

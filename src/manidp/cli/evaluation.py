@@ -15,6 +15,10 @@ from manidp.cli.args import (
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    if args.threads is not None:
+        from manidp.utils.threads import limit_threads
+
+        limit_threads(args.threads)  # spawned episode workers inherit the environment's share
     from functools import partial
 
     from manidp.eval import EvalConfig, evaluate_policy
@@ -103,6 +107,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="with --safety: largest arm joint change per control period, rad (default 0.17; 0: off)",
     )
     p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default 1)")
+    p.add_argument(
+        "--threads",
+        type=positive_int,
+        default=None,
+        help="torch / OpenMP / numba threads of each episode process (default: torch's; with other busy "
+        "processes beside it, give each its share of the cores: oversubscribed, a step ran 30x slower)",
+    )
     p.add_argument(
         "--video",
         type=nonnegative_int,

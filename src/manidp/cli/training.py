@@ -18,6 +18,10 @@ from manidp.errors import InvalidInputError
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    if args.threads is not None:
+        from manidp.utils.threads import limit_threads
+
+        limit_threads(args.threads)
     from manidp.train import TrainConfig, train
     from manidp.train.trainer import make_accelerator
 
@@ -189,6 +193,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--log-every", type=positive_int, default=50, help="steps between metrics rows (default 50)"
     )
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--threads",
+        type=positive_int,
+        default=None,
+        help="torch / OpenMP / numba threads of this process (default: torch's; with other busy "
+        "processes beside it, give each its share of the cores: oversubscribed, a step ran 30x slower)",
+    )
     p.add_argument(
         "--robot",
         default=None,

@@ -58,13 +58,13 @@ def limit_threads(threads: int) -> int:
     NUMBA_NUM_THREADS is left as it is in this process: numba re-reads it and refuses any value
     other than the one its pool was launched with; its active thread count is set instead."""
     os.environ.update({k: v for k, v in thread_env(threads).items() if k != "NUMBA_NUM_THREADS"})
-    import torch
-
-    torch.set_num_threads(threads)
     try:
         import numba
 
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     except (ImportError, ValueError):  # numba absent, or its pool already fixed smaller
         pass
+    import torch
+
+    torch.set_num_threads(threads)  # last: launching numba's OpenMP layer resets OpenMP's count
     return threads
