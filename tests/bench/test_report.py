@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from manidp.bench.report import write_report
+from manidp.bench.report_figures import first_video
 from manidp.bench.report_tables import msr_cell
 from manidp.data.synthetic_bme import SyntheticBMEConfig, synthesize_bme_demos
 from manidp.errors import InvalidInputError
@@ -180,3 +181,15 @@ def test_existing_results_csv_is_kept_and_bad_results_are_refused(tmp_path, resu
     results["tasks"]["box_lifting"]["methods"]["dp"]["successes"] = 60
     with pytest.raises(InvalidInputError, match="successes <= trials"):
         write_report(results, tmp_path)
+
+
+def test_first_video_finds_the_chunks_videos_by_seed(tmp_path):
+    """The bench's evaluations record their videos inside the chunk folders seeds_<a>-<b>/videos/."""
+    for chunk, seeds in (("seeds_30010-30019", (30010,)), ("seeds_30000-30009", (30009, 30002))):
+        (tmp_path / chunk / "videos").mkdir(parents=True)
+        for s in seeds:
+            (tmp_path / chunk / "videos" / f"episode_{s}.mp4").write_bytes(b"\0")
+    (tmp_path / "seeds_30000-30009" / "videos" / "notes.txt").write_text("not a video")
+    assert first_video(tmp_path) == tmp_path / "seeds_30000-30009" / "videos" / "episode_30002.mp4"
+    assert first_video(tmp_path / "missing") is None
+    assert first_video(None) is None

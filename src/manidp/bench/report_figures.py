@@ -16,6 +16,7 @@ folder first, else from the working directory.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -62,10 +63,19 @@ def read_records(eval_dir: Path) -> list[dict[str, Any]]:
 
 
 def first_video(eval_dir: Path | None) -> Path | None:
-    if eval_dir is None or not (eval_dir / "videos").is_dir():
+    """The first video (by episode) of an evaluation: in its own videos/ or, for the bench's
+    chunked evaluations, in its chunks' seeds_<a>-<b>/videos/."""
+    if eval_dir is None or not eval_dir.is_dir():
         return None
-    videos = sorted(p for p in (eval_dir / "videos").iterdir() if p.suffix in VIDEO_SUFFIXES)
+    found = [*eval_dir.glob("videos/*"), *eval_dir.glob("seeds_*/videos/*")]
+    videos = sorted((p for p in found if p.suffix in VIDEO_SUFFIXES), key=_episode_order)
     return videos[0] if videos else None
+
+
+def _episode_order(path: Path) -> tuple[int, str]:
+    """episode_<seed>.mp4 by seed (numerically), anything else after, by name."""
+    match = re.fullmatch(r"episode_(\d+)", path.stem)
+    return (int(match.group(1)), path.name) if match else (2**63, path.name)
 
 
 def _padded(demos: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:

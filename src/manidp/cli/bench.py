@@ -3,6 +3,7 @@
     manidp bench --preset demo|full [--tasks T1,T2] [--methods act,dp,gmr,manidp] [--trials N]
                  [--device cpu|cuda] [--out DIR] [--workers N] [--threads N] [--ray [ADDRESS]]
     manidp bench --sweep scale=0,0.1,0.25,0.5,1,2 --tasks T1,T2 [--out DIR]
+    manidp bench --out DIR --publish DOCS_DIR   (a finished report, compact PNGs, into DOCS_DIR)
 
 Expected failures raise ManidpError (the command's caller prints one line and exits 2); bad flags
 are refused by argparse at parse time.
@@ -86,7 +87,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         return run_profile_demo(out, args.demos, args.components, args.seed, not args.no_plots)
     bench = argparse.Namespace(
         preset="demo", tasks=None, methods=None, trials=None, device="cpu", workers=None, threads=None,
-        ray=None, sweep=None, out=args.out or Path("runs/demo"),
+        ray=None, sweep=None, publish=None, out=args.out or Path("runs/demo"),
     )  # fmt: skip
     return run(bench)
 
@@ -144,6 +145,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="scale=L1,L2,...",
         help="instead of the benchmark: ManiDP's validation MSR and TCI against lambda (table and plot)",
     )
+    p.add_argument(
+        "--publish",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="instead of running: copy --out's finished report.md, results.csv and pictures (PNGs "
+        "with a 64-colour palette) into DIR, e.g. docs/results/full",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -164,6 +173,13 @@ def run(args: argparse.Namespace) -> int:
 
         if not torch.cuda.is_available():
             raise InvalidInputError("--device cuda: torch sees no CUDA device on this machine")
+    if args.publish is not None:
+        from manidp.bench.publish import publish_report
+
+        written = publish_report(args.out, args.publish)
+        size = sum(p.stat().st_size for p in written)
+        print(f"published {len(written)} files ({size / 1e6:.2f} MB) from {args.out} into {args.publish}")
+        return 0
     start = time.perf_counter()
     if args.sweep is not None:
         from manidp.bench.sweep import format_sweep, run_sweep
