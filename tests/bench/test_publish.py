@@ -53,7 +53,7 @@ def test_publish_copies_the_report_with_compact_pictures(tmp_path):
 
 
 def test_publish_refuses_unfinished_runs_and_missing_pictures(tmp_path, capsys):
-    with pytest.raises(InvalidInputError, match="has no report.md"):
+    with pytest.raises(InvalidInputError, match=r"has no report\.md"):
         publish_report(tmp_path / "nothing", tmp_path / "docs")
     out = _run_folder(tmp_path)
     (out / "fig5_box_lifting.png").unlink()
