@@ -168,3 +168,20 @@ def test_task_info_refuses_a_bad_load():
         replace(info, load_point=(0.1, 0.0))
     with pytest.raises(InvalidInputError, match="apply to BRM tasks"):
         replace(info, representation="bam")
+
+
+@pytest.mark.parametrize("task", ["water_pouring", "charger_plugging", "box_lifting"])
+def test_transmission_ratios_of_a_batch_are_the_steps_ratios(task):
+    """Evaluation asks for the ratios of all pushing steps at once, (T, 14) -> (T, k): the same as
+    one step at a time (water pouring's loaded BRM once broke on a batch)."""
+    e = sim.make(task)
+    try:
+        obs, _ = e.reset(seed=3)
+        rng = np.random.default_rng(0)
+        qs = obs["qpos"] + 0.1 * rng.standard_normal((4, 14))
+        batch = e.transmission_ratios(qs).numpy()
+        steps = np.stack([e.transmission_ratios(q).numpy() for q in qs])
+        assert batch.shape == steps.shape == (4, len(e.task.info.directions))
+        np.testing.assert_allclose(batch, steps, rtol=1e-12)
+    finally:
+        e.close()

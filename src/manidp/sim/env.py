@@ -182,23 +182,25 @@ class BimanualEnv(gym.Env):
         )
 
     def _loaded_brm(self, q: torch.Tensor, w: str) -> torch.Tensor:
-        """(3, 3) translational BRM in the left end-effector frame, for the task's `load` and
-        `load_point` (see TaskInfo): the right reference point moved to the load point c (the
-        right columns become v_r - S(c - p_r) w_r), and with load "right" the left arm's columns
-        left out (they carry no load on the right hand). `w`: "inverse_torque_limits" or
-        "speed_limits". With load "relative" at the site this is `DualArm.brm`."""
+        """(..., 3, 3) translational BRM in the left end-effector frame at q (..., 14), for the
+        task's `load` and `load_point` (see TaskInfo): the right reference point moved to the load
+        point c (the right columns become v_r - S(c - p_r) w_r), and with load "right" the left
+        arm's columns left out (they carry no load on the right hand). `w`:
+        "inverse_torque_limits" or "speed_limits". With load "relative" at the site this is
+        `DualArm.brm`."""
         (t_l, t_r), (j_l, j_r) = self.arm.fk(q), self.arm.jacobians(q)
         limits = self.arm.limits
         weights = 1.0 / limits.torque if w == "inverse_torque_limits" else limits.velocity  # (2, n)
-        offset = t_r[:3, :3] @ torch.tensor(self.task.info.load_point, dtype=torch.float64)
-        v_r = j_r[:3] - torch.linalg.cross(offset[None, :], j_r[3:].mT, dim=-1).mT
+        c = torch.tensor(self.task.info.load_point, dtype=torch.float64)
+        offset = t_r[..., :3, :3] @ c  # (..., 3) world frame
+        v_r = j_r[..., :3, :] - torch.linalg.cross(offset[..., None, :], j_r[..., 3:, :].mT, dim=-1).mT
         parts = v_r * weights[1]
         part = parts @ parts.mT
         if self.task.info.load == "relative":
-            p = (t_r[:3, 3] + offset - t_l[:3, 3])[None, :]
-            a_l = (j_l[:3] - torch.linalg.cross(p, j_l[3:].mT, dim=-1).mT) * weights[0]
+            p = (t_r[..., :3, 3] + offset - t_l[..., :3, 3])[..., None, :]
+            a_l = (j_l[..., :3, :] - torch.linalg.cross(p, j_l[..., 3:, :].mT, dim=-1).mT) * weights[0]
             part = part + a_l @ a_l.mT
-        r2 = t_l[:3, :3]
+        r2 = t_l[..., :3, :3]
         return r2.mT @ part @ r2
 
     def _observation(self) -> dict[str, Any]:
