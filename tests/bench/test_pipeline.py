@@ -123,3 +123,13 @@ def test_sweep_reuses_the_validation_episodes(finished, monkeypatch):
     for name in ("sweep.json", "sweep.csv", "sweep.png"):
         assert (out / "sweep" / name).stat().st_size > 0
     assert len((out / "sweep" / "sweep.csv").read_text().splitlines()) == 1 + 2
+
+
+def test_act_trains_at_the_bench_learning_rate(finished):
+    """ACT's config carries its own optimiser rate (1e-5); the bench's `act.lr` must replace it, or
+    ACT trains 30x slower than the preset says (the full run's first ACT networks did)."""
+    out, results = finished
+    policy_dir = out / results["tasks"]["box_lifting"]["methods"]["act"]["policy_dir"]
+    config = json.loads((policy_dir / "config.json").read_text())
+    assert config["type"] == "manidp.act"
+    assert config["config"]["optimizer_lr"] == tiny_config().act.lr

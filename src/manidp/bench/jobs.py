@@ -96,6 +96,11 @@ def train_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[str
     done, started = _begin(folder, "train", settings)
     if done is not None:
         return done
+    overrides = _overrides(settings["policy_overrides"])
+    if settings["policy"] == "act":
+        # ACT's own optimiser preset (lr 1e-5) would otherwise replace the bench's lr, as
+        # `manidp train --lr` also overrides it
+        overrides.setdefault("optimizer_lr", settings["lr"])
     cfg = TrainConfig(
         policy=settings["policy"],
         data=Path(demos_dir),
@@ -108,7 +113,7 @@ def train_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[str
         checkpoint_every=settings["checkpoint_every"],
         seed=settings["seed"],
         kind=settings["kind"],
-        policy_overrides=_overrides(settings["policy_overrides"]),
+        policy_overrides=overrides,
     )
     ckpt = Path(folder) / "checkpoint"
     resume = find_checkpoint(ckpt) is not None
