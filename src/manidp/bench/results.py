@@ -158,12 +158,7 @@ def results_csv(results: dict[str, Any]) -> str:
                     "task": t,
                     "kind": entry["kind"],
                     "method": m,
-                    "successes": r["successes"],
-                    "trials": r["trials"],
-                    "msr": r["msr"],
-                    "ci95_low": r["ci95"][0],
-                    "ci95_high": r["ci95"][1],
-                    "tci_mean": r["tci_mean"],
+                    **_rate_cells(r),
                     "tci_std": r["tci_std"],
                     "bme_distance_mean": r["bme_distance_mean"],
                     "capacity_margin_min_mean": r.get("capacity_margin_min_mean"),
@@ -178,15 +173,22 @@ def results_csv(results: dict[str, Any]) -> str:
             {
                 "task": "overall",
                 "method": m,
-                "successes": r["successes"],
-                "trials": r["trials"],
-                "msr": r["msr"],
-                "ci95_low": r["ci95"][0],
-                "ci95_high": r["ci95"][1],
-                "tci_mean": r["tci_mean"],
+                **_rate_cells(r),
             }
         )
     return buf.getvalue()
+
+
+def _rate_cells(r: dict[str, Any]) -> dict[str, Any]:
+    """The CSV cells a task row and an overall row share: MSR, its interval and the mean TCI."""
+    return {
+        "successes": r["successes"],
+        "trials": r["trials"],
+        "msr": r["msr"],
+        "ci95_low": r["ci95"][0],
+        "ci95_high": r["ci95"][1],
+        "tci_mean": r["tci_mean"],
+    }
 
 
 def write_results(results: dict[str, Any], out: str | Path) -> list[Path]:
