@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from manidp.sim.experts import Phase
 from manidp.sim.ik import gripper_rotation, solve_ik
 from manidp.sim.scene import OBJECT_BIT, PAD_RADIUS, TABLE_TOP_Z
 from manidp.sim.tasks import TASKS, Task, TaskInfo
@@ -47,18 +48,11 @@ class TouchBall(Task):
         self.qadr = model.jnt_qposadr[model.joint("ball_joint").id]
 
     def reset(self, model, data, rng):
-        mass = float(rng.uniform(*self.info.difficulty))
-        model.body_mass[self.body] = mass
-        data.qpos[self.qadr : self.qadr + 7] = [
-            -0.15 + rng.uniform(-0.02, 0.02),
-            0.5,
-            TABLE_TOP_Z + BALL_RADIUS,
-            1,
-            0,
-            0,
-            0,
-        ]
-        return mass
+        x, y = -0.15 + rng.uniform(-0.05, 0.05), 0.5 + rng.uniform(-0.05, 0.05)
+        data.qpos[self.qadr : self.qadr + 7] = [x, y, TABLE_TOP_Z + BALL_RADIUS, 1, 0, 0, 0]
+
+    def apply_difficulty(self, model, data, value):
+        model.body_mass[self.body] = value
 
     def object_state(self, model, data):
         return data.qpos[self.qadr : self.qadr + 3].copy()
@@ -66,17 +60,24 @@ class TouchBall(Task):
     def success(self, model, data):
         return any({c.geom1, c.geom2} == {self.geom, self.pad} for c in data.contact[: data.ncon])
 
-    def expert_plan(self, arm, obs, s):
-        ball = obs["object_state"]
-        rot = gripper_rotation(
-            0, torch.tensor(0.0, dtype=torch.float64), torch.tensor(0.2 + s, dtype=torch.float64)
-        )
-        pad = torch.from_numpy(ball - np.array([BALL_RADIUS + PAD_RADIUS - 0.01, 0.0, 0.0]))
-        q0 = torch.from_numpy(arm.home.numpy()[:6])
-        sol, _ = solve_ik(arm, 0, pad - PAD_RADIUS * rot[:, 0], rot, q0)
-        target = arm.home.numpy().copy()
-        target[:6] = sol.numpy()
-        return [(0, obs["qpos"].copy()), (20, target), (30, target)]
+    def expert_phases(self, arm, obs, style):
+        home = arm.home.numpy()
+
+        def touch(state):
+            """The left pad on the ball as it is now (re-planned every step), pitch from s."""
+            ball = state.obs["object_state"]
+            rot = gripper_rotation(
+                0, torch.tensor(0.0, dtype=torch.float64), torch.tensor(0.2 + state.s, dtype=torch.float64)
+            )
+            pad = torch.from_numpy(ball - np.array([BALL_RADIUS + PAD_RADIUS - 0.01, 0.0, 0.0]))
+            q0 = torch.from_numpy(state.memo.get("left", home[:6]))
+            sol, _ = solve_ik(arm, 0, pad - PAD_RADIUS * rot[:, 0], rot, q0)
+            state.memo["left"] = sol.numpy()
+            target = home.copy()
+            target[:6] = sol.numpy()
+            return target
+
+        return [Phase("reach", 20, touch, correct=True), Phase("hold", 10, touch)]
 
 
 @pytest.fixture

@@ -1,7 +1,7 @@
 """The MuJoCo bimanual benchmark: environment, tasks and scripted experts.
 
 The environment, the tasks of `TASKS` (each registered with gymnasium as `gym_id(task)`, e.g.
-manidp/BoxLifting-v0), scripted experts, demonstration recording, task validation and replays (see
+manidp/BoxLifting-v1), scripted experts, demonstration recording, task validation and replays (see
 the README for their status).
 """
 
@@ -11,10 +11,18 @@ from manidp.sim.env import BimanualEnv
 from manidp.sim.experts import make_expert
 from manidp.sim.tasks import TASKS
 
+TASK_VERSION = "v1"
+
 
 def gym_id(task: str) -> str:
-    """The gymnasium id of a task: box_lifting -> manidp/BoxLifting-v0."""
-    return "manidp/" + "".join(word.capitalize() for word in task.split("_")) + "-v0"
+    """The gymnasium id of a task: box_lifting -> manidp/BoxLifting-v1.
+
+    v1 (this version): objects placed at the scale of standard benchmarks, held objects grasped in
+    the episode, closed-loop teleoperator-like experts and a hidden demand on which posture acts as
+    a margin. The v0 tasks (narrow placement, objects attached to the hands at reset) are gone:
+    their ids are not registered, so an old script fails at `gym.make` instead of running tasks
+    that behave differently."""
+    return "manidp/" + "".join(word.capitalize() for word in task.split("_")) + f"-{TASK_VERSION}"
 
 
 GYM_IDS = {task: gym_id(task) for task in TASKS}
@@ -44,4 +52,4 @@ def make(
     )
 
 
-__all__ = ["GYM_IDS", "TASKS", "BimanualEnv", "gym_id", "make", "make_expert"]
+__all__ = ["GYM_IDS", "TASKS", "TASK_VERSION", "BimanualEnv", "gym_id", "make", "make_expert"]

@@ -72,7 +72,11 @@ def record_demo(
     try:
         posture = posture_for_seed(seed, posture)
         record = run_episode(
-            env, make_expert(task, posture=posture, seed=seed), seed, record_images=bool(cameras)
+            env,
+            make_expert(task, posture=posture, seed=seed),
+            seed,
+            record_images=bool(cameras),
+            until_done=True,
         )
         record.attrs["posture"] = posture
         return record

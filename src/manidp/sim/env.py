@@ -41,6 +41,7 @@ from manidp.sim.tasks import TASKS, Task
 
 CONTROL_DT = 0.1
 SUBSTEPS = 50
+START_JITTER = 0.02  # rad, standard deviation of the start posture's noise per arm joint
 
 
 class BimanualEnv(gym.Env):
@@ -257,25 +258,45 @@ class BimanualEnv(gym.Env):
             self.data.ctrl[self._finger_act[side, 1]] = -x
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode: the start posture (the task's, or home) with `START_JITTER` rad of
+        noise on every arm joint, the task's object placement, a settle of 0.1 s with the hidden
+        difficulty at the middle of its range, and only then the episode's own difficulty, so that
+        the first observation is the same whatever it is. `options={"difficulty": x}` replaces
+        the drawn difficulty (the same random draws are made, so placement does not change)."""
         if seed is not None:
             self.np_random = np.random.default_rng(seed)
+        options = options or {}
+        unknown = set(options) - {"difficulty"}
+        if unknown:
+            raise InvalidInputError(f"unknown reset option(s) {sorted(unknown)}; expected 'difficulty'")
+        rng = self.np_random
         self._peak_torque[:], self._peak_speed[:] = 0.0, 0.0
         mujoco.mj_resetData(self.model, self.data)
+        difficulty = self.task.sample_difficulty(rng)
+        if "difficulty" in options:
+            difficulty = float(options["difficulty"])
+            if not np.isfinite(difficulty):
+                raise InvalidInputError(f"reset option difficulty must be finite, got {difficulty}")
         home = self.arm.home.numpy()
-        start = self.task.initial_arm_qpos(self.arm, self.np_random)
-        arm_home = (
+        start = self.task.initial_arm_qpos(self.arm, rng)
+        arm_start = (
             np.concatenate([home[:6], home[7:13]]) if start is None else np.asarray(start, dtype=np.float64)
         )
-        self.data.qpos[self._arm_qadr] = arm_home
+        arm_start = np.clip(arm_start + rng.normal(0.0, START_JITTER, 12), self._lower, self._upper)
+        self.data.qpos[self._arm_qadr] = arm_start
         self.data.qpos[self._finger_qadr] = [gripper_to_fingers(home[6]), gripper_to_fingers(home[13])]
         self.data.qpos[self._mirror_qadr] = -self.data.qpos[self._finger_qadr]
-        self._difficulty = self.task.reset(self.model, self.data, self.np_random)
-        self._setpoint = arm_home.copy()
-        self.data.ctrl[self._arm_act] = arm_home
+        self.task.apply_difficulty(self.model, self.data, float(np.mean(self.task.info.difficulty)))
+        self.task.reset(self.model, self.data, rng)
+        self._setpoint = arm_start.copy()
+        self.data.ctrl[self._arm_act] = arm_start
         self._set_grippers(home)
         mujoco.mj_forward(self.model, self.data)
-        for _ in range(SUBSTEPS):  # let objects settle on the table
+        for _ in range(SUBSTEPS):  # let objects settle on the table, at the nominal difficulty
             mujoco.mj_step(self.model, self.data)
+        self.task.apply_difficulty(self.model, self.data, difficulty)
+        mujoco.mj_forward(self.model, self.data)
+        self._difficulty = difficulty
         self._step_count = 0
         obs = self._observation()
         return obs, self._info(obs)

@@ -57,9 +57,19 @@ class EpisodeRecord:
         )
 
 
-def run_episode(env: BimanualEnv, policy: Policy, seed: int, record_images: bool = False) -> EpisodeRecord:
-    """Reset with `seed`, run `policy` for the task's episode length, return the record."""
-    obs, info = env.reset(seed=seed)
+def run_episode(
+    env: BimanualEnv,
+    policy: Policy,
+    seed: int,
+    record_images: bool = False,
+    until_done: bool = False,
+    options: dict[str, Any] | None = None,
+) -> EpisodeRecord:
+    """Reset with `seed` (and `options`), run `policy` for the task's episode length, return the
+    record. With `until_done` the episode ends early once the policy's `done` attribute is true
+    (a scripted expert that has finished: demonstrations then differ in length, as teleoperated
+    ones do)."""
+    obs, info = env.reset(seed=seed, options=options)
     rows: dict[str, list] = {k: [] for k in ("qpos", "qvel", "action", "object_state", "bme", "tci")}
     frames: dict[str, list] = {c: [] for c in env.cameras} if record_images else {}
     for _ in range(env.task.info.episode_steps):
@@ -71,6 +81,8 @@ def run_episode(env: BimanualEnv, policy: Policy, seed: int, record_images: bool
         for cam in frames:
             frames[cam].append(obs["images"][cam])
         obs, _, _, _, info = env.step(action)
+        if until_done and getattr(policy, "done", False):
+            break
     return EpisodeRecord(
         task=env.task.info.name,
         seed=seed,
@@ -82,7 +94,8 @@ def run_episode(env: BimanualEnv, policy: Policy, seed: int, record_images: bool
 
 
 def replay_actions(env: BimanualEnv, actions: np.ndarray, seed: int) -> tuple[bool, float]:
-    """Open-loop replay of recorded actions (T, 14) from the same seed: (success, mean TCI)."""
+    """Open-loop replay of actions (T, 14) from `seed` (the recording's own seed: a determinism
+    check; another seed: does the task need feedback?): (success after T steps, mean TCI)."""
     _, info = env.reset(seed=seed)
     tcis = []
     for action in actions:

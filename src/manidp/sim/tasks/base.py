@@ -36,6 +36,10 @@ class TaskInfo:
     load_point: (3,) m, where the demand acts in the right end-effector frame (offset from the
         end-effector site, e.g. the centre of a held bottle): the capacity is that of a force at
         this point, whose moment about the site the joints carry too.
+    loose_objects / fixtures: names of the bodies whose pose the reset randomises, loose ones
+        (placed over at least 10 x 20 cm of the table) and fixtures (at least +-5 cm); yaw_range
+        (rad): the half-range of the loose objects' yaw (0 where the task allows none). The tests
+        measure these ranges over many resets.
     """
 
     name: str
@@ -52,6 +56,9 @@ class TaskInfo:
     limit: str = "torque"
     load: str = "relative"
     load_point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    loose_objects: tuple[str, ...] = ()
+    fixtures: tuple[str, ...] = ()
+    yaw_range: float = 0.0
 
     def __post_init__(self) -> None:
         if self.limit not in LIMITS:
@@ -83,8 +90,24 @@ class Task(ABC):
         return None
 
     @abstractmethod
-    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> float:
-        """Randomise object pose and the hidden difficulty (set in `model`); return the difficulty."""
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
+        """Randomise the objects' poses (in `data`) and reset the task's own state. The hidden
+        difficulty is not set here: the environment draws it (`sample_difficulty`) and applies it
+        (`apply_difficulty`) only after the scene has settled, so that it never shows in the first
+        observation."""
+
+    def sample_difficulty(self, rng: np.random.Generator) -> float:
+        """Draw the hidden difficulty (uniform over `info.difficulty` by default)."""
+        return float(rng.uniform(*self.info.difficulty))
+
+    @abstractmethod
+    def apply_difficulty(self, model: mujoco.MjModel, data: mujoco.MjData, value: float) -> None:
+        """Set the hidden difficulty `value` in the model (mass, friction loss, ...)."""
+
+    def expert_phases(self, arm, obs: dict, style) -> list:
+        """The closed-loop expert's phases (`manidp.sim.experts.Phase`) for an episode whose first
+        observation is `obs`, for the operator `style` (`manidp.sim.teleop.OperatorStyle`)."""
+        raise NotImplementedError(f"task {self.info.name!r} has no scripted expert")
 
     @abstractmethod
     def object_state(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
@@ -95,7 +118,8 @@ class Task(ABC):
         """Success test from the simulator's state."""
 
     def initial_arm_qpos(self, arm, rng: np.random.Generator) -> np.ndarray | None:
-        """Start posture of the 12 arm joints (left, right), or None for the robot's home posture."""
+        """Start posture of the 12 arm joints (left, right) before the environment's jitter, or None
+        for the robot's home posture."""
         return None
 
     def physics_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
