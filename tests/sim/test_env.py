@@ -39,7 +39,7 @@ def test_spaces_match_the_documentation(env):
 
 
 def test_registered_with_gymnasium():
-    e = gym.make("manidp/BoxLifting-v0")
+    e = gym.make("manidp/BoxLifting-v1")
     obs, _ = e.reset(seed=1)
     assert obs["qpos"].shape == (14,)
     e.close()
@@ -149,14 +149,14 @@ def test_plate_wiping_needs_sustained_wiping_not_a_strike():
 
 
 def test_every_task_is_registered_with_its_gym_id():
-    assert sim.gym_id("plate_wiping") == "manidp/PlateWiping-v0"
+    assert sim.gym_id("plate_wiping") == "manidp/PlateWiping-v1"
     assert set(sim.GYM_IDS) == set(sim.TASKS)
     for task, gym_id in sim.GYM_IDS.items():
         assert gym.spec(gym_id).kwargs == {"task": task}
 
 
 def test_render_mode_follows_gymnasium():
-    e = gym.make("manidp/PlateWiping-v0", render_mode="rgb_array")
+    e = gym.make("manidp/PlateWiping-v1", render_mode="rgb_array")
     assert e.render_mode == "rgb_array"
     e.reset(seed=0)
     frame = e.render()

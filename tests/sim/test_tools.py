@@ -1,5 +1,4 @@
 import json
-from pathlib import Path
 
 import h5py
 import numpy as np
@@ -8,8 +7,8 @@ import pytest
 from manidp.cli import main
 from manidp.errors import InvalidInputError
 from manidp.sim.demos import DemoConfig, existing_episodes, generate_demos
-from manidp.sim.validate import RandomWalk, ValidationConfig, validate_task
-from manidp.viz.sweep import plot_posture_sweep
+from manidp.sim.validate import CRITERIA, RandomWalk, ValidationConfig, _mean_actions, _spread, validate_task
+from manidp.viz.sweep import plot_posture_sweep, plot_validity_grid
 
 KEYS = (
     "/observations/qpos",
@@ -40,14 +39,38 @@ def test_demos_are_successful_complete_and_resumable(tmp_path, touch_ball_task):
 
 
 def test_validation_report_and_replay(touch_ball_task):
-    result = validate_task(ValidationConfig(task=touch_ball_task, episodes=3, replays=2), progress=False)
-    for key in ("compatible", "incompatible", "idle", "random_walk", "replay"):
+    cfg = ValidationConfig(
+        task=touch_ball_task,
+        episodes=3,
+        replays=2,
+        other_seeds=2,
+        mixed=4,
+        grid_seeds=1,
+        grid_postures=(0.0, 1.0),
+        grid_levels=(0.0, 1.0),
+    )
+    result = validate_task(cfg, progress=False)
+    for key in ("compatible", "incompatible", "idle", "random_walk"):
         assert 0.0 <= result[key] <= 1.0 and key in result["tci"]
     assert result["idle"] == 0.0 and result["compatible"] == 1.0
-    assert "posture_sweep" not in result  # the mechanism checks run only when asked for
-    assert (
-        result["replay"] == result["replay_recorded"] == 1.0
-    )  # open-loop replay from the same seed reproduces the outcome
+    assert "capacity_rescue" not in result  # the mechanism checks run only when asked for
+    # open-loop replay from the same seed reproduces the outcome
+    assert result["determinism"] == {"replays": 2, "recorded_success": 1.0, "agreement": 1.0}
+    assert result["replay_other_seeds"]["episodes"] == 4 and result["replay_mean"]["episodes"] == 3
+    assert result["mixed"]["episodes"] == 4 and 0 <= result["mixed"]["kept"] <= 4
+    assert np.asarray(result["grid"]["success"]).shape == (2, 2)
+    assert result["posture_sweep"]["seeds"] == 2
+    assert result["spread"]["compatible"]["demonstrations"] == 2
+    assert set(result["criteria"]) <= {c[0] for c in CRITERIA}
+    assert result["valid"] == all(c["holds"] for c in result["criteria"].values())
+
+
+def test_mean_actions_pads_each_demonstration_with_its_last_action():
+    demos = [{"actions": [[0.0] * 14, [2.0] * 14], "steps": 2}, {"actions": [[4.0] * 14], "steps": 1}]
+    np.testing.assert_allclose(_mean_actions(demos), [[2.0] * 14, [3.0] * 14])
+    spread = _spread(demos)
+    assert spread["length_min"] == 1 and spread["length_max"] == 2
+    assert spread["joint_target_std_rad"] == pytest.approx(2.0)  # std of (0, 4) over the first step
 
 
 def test_render_replays_an_episode(tmp_path, capsys, touch_ball_task):
@@ -87,19 +110,24 @@ def test_random_walk_steps_from_the_start_posture_inside_the_action_space():
     assert 0.03 < steps.std() < 0.07 and np.abs(path[0]).max() < 0.3
 
 
-def test_validate_task_command_writes_the_mechanism_checks_and_the_sweep_picture(
+def test_validate_task_command_writes_the_mechanism_checks_and_the_pictures(
     tmp_path, capsys, touch_ball_task
 ):
-    out = tmp_path / "validation" / "touch.json"
-    args = ["validate-task", touch_ball_task, "--episodes", "1", "--replays", "1", "--mechanism"]
-    assert main([*args, "--sweep-seeds", "1", "--out", str(out)]) == 0
+    table_dir = tmp_path / "validation"
+    out = table_dir / "touch_ball.json"
+    small = ["--episodes", "1", "--replays", "1", "--other-seeds", "1", "--mixed", "2", "--grid-seeds", "1"]
+    assert main(["validate-task", touch_ball_task, *small, "--mechanism", "--out-dir", str(table_dir)]) == 0
     result = json.loads(out.read_text())
-    sweep = result["posture_sweep"]
-    assert sweep["postures"] == [round(0.1 * i, 1) for i in range(11)] and sweep["seeds"] == 1
-    assert len(sweep["success"]) == len(sweep["tci"]) == 11 and sweep["success"][0] == 1.0
+    sweep, grid = result["posture_sweep"], result["grid"]
+    assert sweep["postures"] == grid["postures"] == [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+    assert sweep["seeds"] == 5 and np.asarray(grid["success"]).shape == (6, 5)
+    # the sweep is the grid's mean over the demand levels
+    np.testing.assert_allclose(sweep["success"], np.mean(grid["success"], axis=1))
+    assert grid["difficulty"][0] == 0.1 and grid["difficulty"][-1] == 0.2
     assert all(0 < t <= 1 for t in sweep["tci"])
-    picture = Path(sweep["picture"])
-    assert picture == out.with_name("touch_posture_sweep.png") and picture.stat().st_size > 5000
+    for key, name in (("posture_sweep", "touch_ball_posture_sweep.png"), ("grid", "touch_ball_grid.png")):
+        assert result[key]["picture"] == name  # beside the report, named relative to it
+        assert out.with_name(name).stat().st_size > 5000
     rescue, demand = result["capacity_rescue"], result["demand"]
     assert rescue["limit"] == "torque" and rescue["scale"] == 10.0 and 0 <= rescue["success"] <= 1
     assert demand["demands"] == [0.5] and demand["kinds"] == ["velocity"] and len(demand["joints"]) == 12
@@ -111,18 +139,27 @@ def test_validate_task_command_writes_the_mechanism_checks_and_the_sweep_picture
         )
     printed = capsys.readouterr().out
     assert "capacity rescue (torque limit x10)" in printed and "random_walk" in printed
-    with pytest.raises(InvalidInputError, match="sweep_postures"):
-        validate_task(
-            ValidationConfig(touch_ball_task, mechanism=True, sweep_postures=(1.5,)), progress=False
-        )
+    assert "replay on other seeds" in printed and "success grid" in printed
+    table = (table_dir / "validity.md").read_text()
+    assert table.count("\n") == 3 and "| touch_ball |" in table
+    assert main(["validate-task", "nope", "--out-dir", str(table_dir)]) != 0
+    assert "unknown task(s) ['nope']" in capsys.readouterr().err
+    with pytest.raises(InvalidInputError, match="grid_postures"):
+        validate_task(ValidationConfig(touch_ball_task, grid_postures=(1.5,)), progress=False)
     bad = {"postures": [0.0, 1.0], "success": [1.0], "tci": [0.5, 0.4]}
     with pytest.raises(InvalidInputError, match="equal length"):
         plot_posture_sweep(bad, tmp_path / "bad.png")
+    with pytest.raises(InvalidInputError, match="shape"):
+        plot_validity_grid(
+            {"postures": [0, 1], "difficulty": [1, 2, 3], "success": [[1, 0]]}, tmp_path / "g.png"
+        )
 
 
 @pytest.mark.slow
 def test_validation_is_the_same_with_worker_processes(touch_ball_task):
-    cfg = dict(task=touch_ball_task, episodes=2, replays=1)
+    cfg = dict(
+        task=touch_ball_task, episodes=2, replays=1, other_seeds=1, mixed=2, grid_seeds=1, grid_levels=(1.0,)
+    )
     one = validate_task(ValidationConfig(**cfg), progress=False)
     two = validate_task(ValidationConfig(**cfg, workers=2), progress=False)
     assert one == two

@@ -33,6 +33,7 @@ from manidp.bench.stage import check_stage, finish_stage, read_stage, start_stag
 from manidp.data.expert_profile import DEFAULT_SHIFT, DEFAULT_SOURCE
 from manidp.errors import InvalidInputError
 from manidp.eval.policy_eval import load_records, plot_summary, summarize
+from manidp.sim import TASK_VERSION
 from manidp.sim.tasks import TASKS
 from manidp.utils.io import prepare_output_dir, rewrite_lines, write_json_atomic
 
@@ -75,7 +76,14 @@ class Plan:
 
     # ----------------------------------------------------------- settings
     def demos_settings(self, task: str) -> dict[str, Any]:
-        return {"task": task, "n": self.cfg.n_demos, "posture": self.cfg.demo_posture, "base_seed": 0}
+        # the task version: a folder made on other tasks (v0) is refused, not silently mixed in
+        return {
+            "task": task,
+            "task_version": TASK_VERSION,
+            "n": self.cfg.n_demos,
+            "posture": self.cfg.demo_posture,
+            "base_seed": 0,
+        }
 
     def profile_settings(self, task: str) -> dict[str, Any]:
         return {

@@ -13,7 +13,9 @@ from manidp.cli.args import (
     nonnegative_int,
     positive_int,
 )
-from manidp.errors import FileFormatError
+from manidp.errors import FileFormatError, InvalidInputError
+
+VIDEO_SEED = 24_000  # the validation videos' seeds, apart from every seed the report uses
 
 
 def _cmd_demos(args: argparse.Namespace) -> int:
@@ -36,87 +38,135 @@ def _cmd_demos(args: argparse.Namespace) -> int:
 
 
 def _cmd_validate_task(args: argparse.Namespace) -> int:
-    from manidp.sim.validate import ValidationConfig, validate_task
-    from manidp.utils.io import write_json_atomic
+    from manidp.sim.validate import ValidationConfig, validate_task, validity_table
+    from manidp.utils.io import write_json_atomic, write_text_atomic
 
-    cfg = ValidationConfig(
-        task=args.task,
-        episodes=args.episodes,
-        replays=args.replays,
-        mechanism=args.mechanism,
-        sweep_seeds=args.sweep_seeds,
-        workers=args.workers,
-    )
-    start = time.perf_counter()
-    result = validate_task(cfg, progress=not args.json)
-    result["seconds"] = round(time.perf_counter() - start, 1)
-    if args.video:
-        _validation_videos(args.task, args.video)
-        result["videos"] = str(args.video)
-    if args.out is not None:
-        if "posture_sweep" in result:
-            from manidp.viz.sweep import plot_posture_sweep
+    tasks = _task_names(args.task)
+    if args.out is not None and len(tasks) > 1:
+        raise InvalidInputError("--out names one JSON file: with several tasks use --out-dir")
+    reports = []
+    for task in tasks:
+        cfg = ValidationConfig(
+            task=task,
+            episodes=args.episodes,
+            replays=args.replays,
+            other_seeds=args.other_seeds,
+            mixed=args.mixed,
+            grid_seeds=args.grid_seeds,
+            mechanism=args.mechanism,
+            workers=args.workers,
+        )
+        start = time.perf_counter()
+        result = validate_task(cfg, progress=not args.json)
+        result["seconds"] = round(time.perf_counter() - start, 1)
+        if args.video:
+            result["videos"] = [str(p) for p in _validation_videos(task, args.video)]
+        out = args.out if args.out is not None else (args.out_dir / f"{task}.json" if args.out_dir else None)
+        pictures = []
+        if out is not None:
+            from manidp.viz.sweep import plot_posture_sweep, plot_validity_grid
 
-            picture = args.out.with_name(f"{args.out.stem}_posture_sweep.png")
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            result["posture_sweep"]["picture"] = str(
-                plot_posture_sweep(result["posture_sweep"], picture, args.task)
-            )
-        write_json_atomic(args.out, result)
-    if args.json:
-        print(json.dumps(result))
-        return 0
-    print(f"{args.task}: success over {args.episodes} seeded episodes ({result['seconds']} s)")
+            out.parent.mkdir(parents=True, exist_ok=True)
+            sweep = out.with_name(f"{out.stem}_posture_sweep.png")
+            grid = out.with_name(f"{out.stem}_grid.png")
+            result["posture_sweep"]["picture"] = sweep.name
+            result["grid"]["picture"] = grid.name
+            plot_posture_sweep(result["posture_sweep"], sweep, task)
+            plot_validity_grid(result["grid"], grid, task)
+            pictures = [sweep, grid]
+            write_json_atomic(out, result)
+        reports.append(result)
+        if args.json:
+            print(json.dumps(result))
+            continue
+        _print_validation(task, args, result)
+        if out is not None:
+            print(f"wrote {out}, " + ", ".join(str(p) for p in pictures))
+    if args.out_dir is not None:
+        table = args.out_dir / "validity.md"
+        write_text_atomic(table, validity_table(reports))
+        if not args.json:
+            print(f"wrote {table}")
+    return 0
+
+
+def _task_names(names: list[str]) -> list[str]:
+    from manidp.sim.tasks import TASKS
+
+    tasks = sorted(TASKS) if names == ["all"] else names
+    unknown = [t for t in tasks if t not in TASKS]
+    if unknown:
+        raise InvalidInputError(f"unknown task(s) {unknown}; expected 'all' or some of {sorted(TASKS)}")
+    return tasks
+
+
+def _print_validation(task: str, args: argparse.Namespace, result: dict) -> None:
+    print(f"{task} ({result['version']}): {args.episodes} seeded episodes per policy ({result['seconds']} s)")
     for key in ("compatible", "incompatible", "idle", "random_walk"):
         print(f"  {key:12s} {result[key]:.2f}   mean TCI {result['tci'][key]:.3f}")
+    det, other, mean = result["determinism"], result["replay_other_seeds"], result["replay_mean"]
+    print(f"  replay on its own seed (determinism): agreement {det['agreement']:.2f} of {det['replays']}")
+    print(f"  replay on other seeds: {other['success']:.2f} of {other['episodes']}")
     print(
-        f"  replay       {result['replay']:.2f}   (recorded {result['replay_recorded']:.2f}, "
-        f"agreement {result['replay_agreement']:.2f})"
+        f"  per-step mean of {mean['demonstrations']} demonstrations: {mean['success']:.2f} "
+        f"of {mean['episodes']}"
     )
-    if "posture_sweep" in result:
-        sweep, rescue, demand = result["posture_sweep"], result["capacity_rescue"], result["demand"]
-        print(f"  posture sweep ({sweep['seeds']} seeds per bin): s, success, mean TCI")
-        for s, rate, tci in zip(sweep["postures"], sweep["success"], sweep["tci"], strict=True):
-            print(f"    {s:.1f}  {rate:.2f}  {tci:.3f}")
+    mixed = result["mixed"]
+    print(
+        f"  mixed demonstrations: {mixed['kept']} of {mixed['episodes']} kept; kept posture std "
+        f"{mixed['kept_posture_std']}, share with s > 0.5 {mixed['kept_less_compatible']}"
+    )
+    for name, spread in result["spread"].items():
+        if spread.get("demonstrations"):
+            print(
+                f"  spread ({name}): joint targets {spread['joint_target_std_rad']:.3f} rad, length "
+                f"{spread['length_mean']:.1f} +- {spread['length_std']:.1f} "
+                f"({spread['length_min']}-{spread['length_max']} steps)"
+            )
+    grid = result["grid"]
+    print(
+        f"  success grid, posture (rows) x {grid['difficulty_name']} "
+        + " ".join(f"{d:.3g}" for d in grid["difficulty"])
+    )
+    for s, row in zip(grid["postures"], grid["success"], strict=True):
+        print(f"    s={s:.1f}  " + " ".join(f"{x:.2f}" for x in row))
+    if "capacity_rescue" in result:
+        rescue, demand = result["capacity_rescue"], result["demand"]
         print(
             f"  capacity rescue ({rescue['limit']} limit x{rescue['scale']:g}): incompatible expert "
             f"{rescue['success']:.2f}"
         )
         key = demand["limit"]
-        print(
-            f"  demand: {demand['kinds']} {demand['demands']}; "
-            f"peak {key} / limit per joint (mean over episodes)"
-        )
+        print(f"  demand: {demand['kinds']} {demand['demands']}; peak {key} / limit per joint (mean)")
         for expert in ("compatible", "incompatible"):
             fractions = " ".join(f"{f:.2f}" for f in demand[expert][f"peak_{key}_fraction_of_limit"])
             print(f"    {expert:12s} {fractions}  at the limit: {demand[expert][f'{key}_saturated_joints']}")
-    if args.out is not None:
-        print(
-            f"wrote {args.out}"
-            + (f" and {result['posture_sweep']['picture']}" if "posture_sweep" in result else "")
-        )
-    return 0
+    failed = [k for k, c in result["criteria"].items() if not c["holds"]]
+    print("  valid: yes" if result["valid"] else f"  valid: no ({', '.join(failed)} fail)")
 
 
-def _validation_videos(task: str, folder: Path) -> None:
+def _validation_videos(task: str, folder: Path) -> list[Path]:
+    """The compatible and the incompatible expert on three seeds (`VIDEO_SEED` + i), from the
+    "angle" camera: placement varies between seeds and each expert adapts to it."""
     from manidp.sim.env import BimanualEnv
     from manidp.sim.experts import make_expert
     from manidp.sim.rollout import run_episode
-    from manidp.sim.validate import VALIDATION_SEED
     from manidp.viz.video import write_video
 
+    written = []
     env = BimanualEnv(task, cameras=("angle",))
     try:
-        for posture in ("compatible", "incompatible"):
-            rec = run_episode(
-                env,
-                make_expert(task, posture=posture, seed=VALIDATION_SEED),
-                VALIDATION_SEED,
-                record_images=True,
-            )
-            write_video(Path(folder) / f"{task}_{posture}.mp4", rec.images["angle"])
+        for seed in range(VIDEO_SEED, VIDEO_SEED + 3):
+            for posture in ("compatible", "incompatible"):
+                rec = run_episode(
+                    env, make_expert(task, posture=posture, seed=seed), seed, record_images=True
+                )
+                outcome = "success" if rec.success else "failure"
+                path = Path(folder) / f"{task}_{seed}_{posture}_{outcome}.mp4"
+                written.append(write_video(path, rec.images["angle"]))
     finally:
         env.close()
+    return written
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
@@ -177,7 +227,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "demonstrations, on fixed seeds; with --mechanism also the posture sweep, the capacity rescue "
         "(the task's deciding limit raised tenfold) and the measured torque / speed demand.",
     )
-    p.add_argument("task", help="task name (e.g. box_lifting)")
+    p.add_argument("task", nargs="+", help="task name(s) (e.g. box_lifting), or all")
     p.add_argument(
         "--episodes", type=positive_int, default=50, help="seeded episodes per policy (default 50)"
     )
@@ -185,21 +235,41 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--replays", type=positive_int, default=10, help="demonstrations recorded and replayed (default 10)"
     )
     p.add_argument(
-        "--mechanism", action="store_true", help="also run posture_sweep, capacity_rescue and demand"
+        "--other-seeds",
+        type=positive_int,
+        default=3,
+        help="other seeds each recorded demonstration is replayed on (default 3)",
     )
     p.add_argument(
-        "--sweep-seeds", type=int, default=10, help="seeds per posture bin of the sweep (default 10)"
+        "--mixed", type=positive_int, default=50, help="mixed-posture demonstrations tried (default 50)"
     )
+    p.add_argument(
+        "--grid-seeds",
+        type=positive_int,
+        default=3,
+        help="seeds per cell of the posture x demand grid (default 3)",
+    )
+    p.add_argument("--mechanism", action="store_true", help="also run capacity_rescue and demand")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     p.add_argument(
         "--out",
         type=Path,
         default=None,
-        help="write the report to this JSON file (and the sweep picture next to it, STEM_posture_sweep.png)",
+        help="write the report to this JSON file, with the pictures STEM_posture_sweep.png and "
+        "STEM_grid.png beside it",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
-        "--video", type=Path, default=None, help="also write videos of both experts to this folder"
+        "--out-dir",
+        type=Path,
+        default=None,
+        help="write TASK.json and its pictures per task into this folder, and the table validity.md",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object per task")
+    p.add_argument(
+        "--video",
+        type=Path,
+        default=None,
+        help="also write videos of both experts on three seeds to this folder",
     )
     p.set_defaults(func=_cmd_validate_task)
 

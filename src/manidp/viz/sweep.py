@@ -76,3 +76,30 @@ def plot_guidance_sweep(rows: Mapping[str, Mapping[str, Any]], path: str | Path,
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
+
+
+def plot_validity_grid(grid: Mapping[str, Any], path: str | Path, title: str = "") -> Path:
+    """The expert's success rate over posture s (rows) x hidden demand (columns, easy .. hard), from
+    a validation report's `grid` ({"postures", "difficulty", "difficulty_name", "success", "seeds"}),
+    as a heat map with the rate written in each cell."""
+    s = np.asarray(grid["postures"], dtype=np.float64)
+    d = np.asarray(grid["difficulty"], dtype=np.float64)
+    rate = np.asarray(grid["success"], dtype=np.float64)
+    if rate.shape != (len(s), len(d)) or rate.size == 0:
+        raise InvalidInputError(
+            f"the validity grid needs success of shape (postures, demands) = ({len(s)}, {len(d)}), "
+            f"got {rate.shape}"
+        )
+    fig, ax = plt.subplots(figsize=(5.6, 4.0), layout="constrained")
+    image = ax.imshow(rate, origin="lower", cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
+    ax.set_xticks(range(len(d)), [f"{x:.3g}" for x in d])
+    ax.set_yticks(range(len(s)), [f"{x:.2g}" for x in s])
+    ax.set_xlabel(f"hidden demand: {grid.get('difficulty_name', 'difficulty')}")
+    ax.set_ylabel("posture s (0 compatible .. 1 incompatible)")
+    for i in range(len(s)):
+        for j in range(len(d)):
+            ax.text(j, i, f"{rate[i, j]:.2f}", ha="center", va="center", fontsize=8)
+    fig.colorbar(image, ax=ax, label=f"expert success ({grid.get('seeds', '?')} seeds per cell)")
+    if title:
+        ax.set_title(title)
+    return save_figure(fig, path)
