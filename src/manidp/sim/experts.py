@@ -92,7 +92,9 @@ class ClosedLoopExpert:
             raise InvalidInputError(f"style must be one of {STYLES}, got {style!r}")
         self.task, self.posture, self.seed, self.style_kind = task, posture, seed, style
         self.arm = DualArm.aloha()
-        self.rng = np.random.default_rng(seed)
+        # its own stream: the environment's is default_rng(seed), whose first draw is the hidden
+        # difficulty, and the posture habit must not be tied to it
+        self.rng = np.random.default_rng(None if seed is None else [seed, 4111])
         self.reset()
 
     def reset(self) -> None:
