@@ -21,6 +21,7 @@ def test_task_validity_quick(task):
         episodes=1,
         replays=1,
         other_seeds=1,
+        mean_episodes=1,
         mixed=1,
         grid_seeds=1,
         grid_postures=(0.0, 1.0),

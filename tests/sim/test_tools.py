@@ -45,6 +45,7 @@ def test_validation_report_and_replay(touch_ball_task):
         replays=2,
         other_seeds=2,
         mixed=4,
+        mean_episodes=3,
         grid_seeds=1,
         grid_postures=(0.0, 1.0),
         grid_levels=(0.0, 1.0),
@@ -115,7 +116,20 @@ def test_validate_task_command_writes_the_mechanism_checks_and_the_pictures(
 ):
     table_dir = tmp_path / "validation"
     out = table_dir / "touch_ball.json"
-    small = ["--episodes", "1", "--replays", "1", "--other-seeds", "1", "--mixed", "2", "--grid-seeds", "1"]
+    small = [
+        "--episodes",
+        "1",
+        "--replays",
+        "1",
+        "--other-seeds",
+        "1",
+        "--mean-episodes",
+        "1",
+        "--mixed",
+        "2",
+        "--grid-seeds",
+        "1",
+    ]
     assert main(["validate-task", touch_ball_task, *small, "--mechanism", "--out-dir", str(table_dir)]) == 0
     result = json.loads(out.read_text())
     sweep, grid = result["posture_sweep"], result["grid"]

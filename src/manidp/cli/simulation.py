@@ -51,6 +51,7 @@ def _cmd_validate_task(args: argparse.Namespace) -> int:
             episodes=args.episodes,
             replays=args.replays,
             other_seeds=args.other_seeds,
+            mean_episodes=args.mean_episodes,
             mixed=args.mixed,
             grid_seeds=args.grid_seeds,
             mechanism=args.mechanism,
@@ -237,8 +238,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--other-seeds",
         type=positive_int,
-        default=3,
-        help="other seeds each recorded demonstration is replayed on (default 3)",
+        default=2,
+        help="other seeds each recorded demonstration is replayed on (default 2)",
+    )
+    p.add_argument(
+        "--mean-episodes",
+        type=positive_int,
+        default=20,
+        help="seeds the per-step mean of the demonstrations is replayed on (default 20)",
     )
     p.add_argument(
         "--mixed", type=positive_int, default=50, help="mixed-posture demonstrations tried (default 50)"
@@ -246,8 +253,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--grid-seeds",
         type=positive_int,
-        default=3,
-        help="seeds per cell of the posture x demand grid (default 3)",
+        default=2,
+        help="seeds per cell of the posture x demand grid (default 2)",
     )
     p.add_argument("--mechanism", action="store_true", help="also run capacity_rescue and demand")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")

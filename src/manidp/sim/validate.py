@@ -8,7 +8,7 @@ Every episode is a pure function of its seed, on seeds no one tuned the tasks on
 - `replays` compatible demonstrations recorded on `REPLAY_SEED` + i, each replayed open loop
   on its own seed (`determinism`: it must reproduce the recording) and on `other_seeds` other seeds
   each (`replay_other_seeds`: the task needs feedback when this fails), and the per-step mean of
-  the demonstrations (each padded with its last action) replayed on `episodes` seeds
+  the demonstrations (each padded with its last action) replayed on `mean_episodes` seeds
   (`replay_mean`);
 - `mixed` demonstrations with the posture drawn uniformly in [0, 1] (`manidp.sim.demos`), of which
   the successful ones are kept as a dataset would keep them (`mixed`: the kept postures' spread and
@@ -74,9 +74,10 @@ class ValidationConfig:
     task: str
     episodes: int = 50
     replays: int = 10
-    other_seeds: int = 3
+    other_seeds: int = 2
+    mean_episodes: int = 20
     mixed: int = 50
-    grid_seeds: int = 3
+    grid_seeds: int = 2
     grid_postures: tuple[float, ...] = GRID_POSTURES
     grid_levels: tuple[float, ...] = GRID_LEVELS
     mechanism: bool = False  # also run capacity_rescue and demand
@@ -304,7 +305,7 @@ def validate_task(cfg: ValidationConfig, progress: bool = True) -> dict[str, Any
     """Run the validation (and with `cfg.mechanism` the mechanism checks); a JSON-ready report."""
     if cfg.task not in TASKS:
         raise InvalidInputError(f"unknown task {cfg.task!r}; expected one of {sorted(TASKS)}")
-    for name in ("episodes", "replays", "other_seeds", "mixed", "grid_seeds"):
+    for name in ("episodes", "replays", "other_seeds", "mean_episodes", "mixed", "grid_seeds"):
         if getattr(cfg, name) < 1:
             raise InvalidInputError(f"{name} must be at least 1, got {getattr(cfg, name)}")
     for name in ("grid_postures", "grid_levels"):
@@ -344,7 +345,7 @@ def validate_task(cfg: ValidationConfig, progress: bool = True) -> dict[str, Any
         ],
         "mean": [
             _job("replay", s, actions=mean.tolist())
-            for s in [OTHER_SEED + 500 + i for i in range(cfg.episodes)]
+            for s in [OTHER_SEED + 500 + i for i in range(cfg.mean_episodes)]
         ],
     }
     rep = _run_groups(cfg, replays, progress, " (replays)")
@@ -359,7 +360,7 @@ def validate_task(cfg: ValidationConfig, progress: bool = True) -> dict[str, Any
             "experts": [seeds[0], seeds[-1]],
             "recorded": [REPLAY_SEED, REPLAY_SEED + cfg.replays - 1],
             "replayed_on": [OTHER_SEED, OTHER_SEED + len(other) - 1],
-            "mean_replayed_on": [OTHER_SEED + 500, OTHER_SEED + 500 + cfg.episodes - 1],
+            "mean_replayed_on": [OTHER_SEED + 500, OTHER_SEED + 500 + cfg.mean_episodes - 1],
             "mixed": [MIXED_SEED, MIXED_SEED + cfg.mixed - 1],
             "grid": [grid_seeds[0], grid_seeds[-1]],
         },
