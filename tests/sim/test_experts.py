@@ -127,3 +127,17 @@ def test_bad_expert_settings_are_refused():
         ClosedLoopExpert(Reach(), posture=1.5)
     with pytest.raises(InvalidInputError, match="style"):
         ClosedLoopExpert(Reach(), posture="compatible", style="robotic")
+
+
+def test_a_one_arm_correction_leaves_the_other_arm_still():
+    class OneArm(Reach):
+        def expert_phases(self, arm, obs, style):
+            return [Phase("reach", 10, lambda state: np.zeros(14), correct="right")]
+
+    for seed in range(40):  # a seed whose style misses this phase
+        if OperatorStyle.draw(seed, 0.2).correction(0).any():
+            break
+    expert = ClosedLoopExpert(OneArm(), posture=0.2, seed=seed)
+    expert._noise = SetpointNoise(OperatorStyle.steady(0.2))  # isolate the miss from the noise
+    path = np.array([expert(_obs(0.0)) for _ in range(10)])
+    assert not path[:, :6].any() and np.abs(path[:, 7:13]).max() > 0

@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 
 POSTURE_RANGES = {"compatible": (0.0, 0.25), "incompatible": (0.75, 1.0)}
 STYLES = ("operator", "steady")
+ARM_SLICES = {"left": slice(0, 6), "right": slice(7, 13)}
 
 
 def _min_jerk(s: float) -> float:
@@ -63,14 +64,15 @@ class ExpertState:
 class Phase:
     """One phase of an expert: `steps` nominal control steps toward `target(state)` (14,), then
     held until `until(state)` is true or `max_wait` more steps have passed. `correct`: an approach
-    the operator may miss a little and correct; `noise`: setpoint noise is added."""
+    the operator may miss a little and correct (True: both arms; "left" or "right": that arm only,
+    e.g. while the other holds an object still); `noise`: setpoint noise is added."""
 
     name: str
     steps: int
     target: Callable[[ExpertState], np.ndarray]
     until: Callable[[ExpertState], bool] | None = None
     max_wait: int = 15
-    correct: bool = False
+    correct: bool | str = False
     noise: bool = True
 
 
@@ -123,6 +125,10 @@ class ClosedLoopExpert:
             self._steps = self.style.phase_steps(index, phase.steps)
             self._pause = self.style.pause_after(index)
             self._miss = self.style.correction(index) if phase.correct else np.zeros(14)
+            if phase.correct in ARM_SLICES:
+                keep = np.zeros(14)
+                keep[ARM_SLICES[phase.correct]] = 1.0
+                self._miss = self._miss * keep
             self.phase_log.append((phase.name, self._step))
 
     def __call__(self, obs: dict[str, Any]) -> np.ndarray:
