@@ -44,7 +44,6 @@ def _cmd_validate_task(args: argparse.Namespace) -> int:
     tasks = _task_names(args.task)
     if args.out is not None and len(tasks) > 1:
         raise InvalidInputError("--out names one JSON file: with several tasks use --out-dir")
-    reports = []
     for task in tasks:
         cfg = ValidationConfig(
             task=task,
@@ -76,7 +75,6 @@ def _cmd_validate_task(args: argparse.Namespace) -> int:
             plot_validity_grid(result["grid"], grid, task)
             pictures = [sweep, grid]
             write_json_atomic(out, result)
-        reports.append(result)
         if args.json:
             print(json.dumps(result))
             continue
@@ -84,11 +82,25 @@ def _cmd_validate_task(args: argparse.Namespace) -> int:
         if out is not None:
             print(f"wrote {out}, " + ", ".join(str(p) for p in pictures))
     if args.out_dir is not None:
+        # every report in the folder, those of earlier runs too (one task at a time builds the table)
         table = args.out_dir / "validity.md"
-        write_text_atomic(table, validity_table(reports))
+        write_text_atomic(table, validity_table(_reports_in(args.out_dir)))
         if not args.json:
             print(f"wrote {table}")
     return 0
+
+
+def _reports_in(folder: Path) -> list[dict]:
+    """The validation reports (TASK.json with a "criteria" entry) in `folder`, by task name."""
+    reports = []
+    for path in sorted(folder.glob("*.json")):
+        try:
+            report = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if isinstance(report, dict) and "criteria" in report and "task" in report:
+            reports.append(report)
+    return reports
 
 
 def _task_names(names: list[str]) -> list[str]:
