@@ -1,15 +1,14 @@
-"""Charger plugging: the charger hangs level, the fit engages only on an aligned slow entry, the grip
-locks only when the gripper closes, and the steep posture fails through the torque limits alone."""
+"""Charger plugging v1: both objects start free on the table at random poses, each hand grasps its
+object by a real closing grasp, the fit engages only on an aligned entry. Tuning seeds 60000+."""
 
 import numpy as np
 import pytest
 
 from manidp import sim
-from manidp.sim.rollout import run_episode
-from manidp.sim.tasks.charger_plugging import DEPTH, ENGAGE_LATERAL
-from manidp.sim.validate import VALIDATION_SEED
+from manidp.sim.tasks.charger_plugging import ENGAGE_LATERAL
 
 TASK = "charger_plugging"
+SEED = 60000
 
 
 @pytest.fixture(scope="module")
@@ -19,120 +18,118 @@ def env():
     e.close()
 
 
-def _prong_slope(env) -> float:
-    """z component of the prong's direction (world): 0 when it is level."""
-    return float(env.data.xmat[env.task.charger].reshape(3, 3)[2, 0])
-
-
-def _run(env, policy, seed: int, watch=None):
+def _run(env, policy, seed, steps=None, watch=None):
     obs, info = env.reset(seed=seed)
-    for _ in range(env.task.info.episode_steps):
+    for _ in range(steps or env.task.info.episode_steps):
         obs, _, _, _, info = env.step(policy(obs))
         if watch is not None:
-            watch(env)
+            watch(env, obs)
     return obs, info
 
 
-class RandomWalk:
-    """Normal steps of 0.05 rad (and gripper opening) per control step from the start posture."""
-
-    def __init__(self, env, seed: int) -> None:
-        self.low, self.high = env.action_space.low, env.action_space.high
-        self.rng, self.q = np.random.default_rng(seed), None
-
-    def __call__(self, obs):
-        if self.q is None:
-            self.q = obs["qpos"].copy()
-        self.q = np.clip(self.q + self.rng.normal(0.0, 0.05, 14), self.low, self.high)
-        return self.q.copy()
-
-
-def test_environment_and_start_state(env):
-    obs, info = env.reset(seed=5)
-    assert env.observation_space.contains(obs) and obs["object_state"].shape == (8,)
-    np.testing.assert_allclose(obs["bme"], env.arm.brm(obs["qpos"]).numpy())
+def test_start_state_is_free_and_placed_over_the_ranges(env):
+    """Nothing is held or welded at reset; the socket varies by +-5 cm, the charger over 10 x 20 cm
+    with yaw; the first observation does not depend on the hidden friction."""
+    m = env.model
+    pos = {"socket": [], "charger": []}
+    yaws = []
+    for k in range(40):
+        obs, info = env.reset(seed=SEED + k)
+        assert obs["object_state"].shape == (20,) and not info["success"]
+        assert not env.data.eq_active.any()
+        for name in pos:
+            body = m.body(name).id
+            assert m.body_rootid[body] == body  # a free body, no robot ancestor
+            pos[name].append(env.data.xpos[body, :2].copy())
+        x = env.data.xmat[m.body("charger").id].reshape(3, 3)[:, 0]
+        yaws.append(np.arctan2(-x[1], -x[0]))
+    ranges = {k: np.ptp(np.array(v), axis=0) for k, v in pos.items()}
+    assert (ranges["socket"] >= 0.08).all()  # +-5 cm drawn; 40 draws span most of it
+    assert ranges["charger"][0] >= 0.08 and ranges["charger"][1] >= 0.16
+    assert np.ptp(yaws) > np.deg2rad(45)
     lo, hi = env.task.info.difficulty
-    assert lo <= info["difficulty"] <= hi and not info["success"]
-    assert env.model.dof_frictionloss[env.task.fit_dof] == info["difficulty"]
-    state = obs["object_state"]
-    assert abs(state[6]) < 1e-5 and state[7] == 0.0  # not inserted, not engaged
-    assert np.linalg.norm(state[:3] - state[3:6]) > 0.1  # the prong starts far from the mouth
-    assert abs(_prong_slope(env)) < 0.02  # the charger hangs level from the start
+    a, _ = env.reset(seed=SEED, options={"difficulty": lo})
+    b, _ = env.reset(seed=SEED, options={"difficulty": hi})
+    np.testing.assert_array_equal(a["object_state"], b["object_state"])
+    np.testing.assert_array_equal(a["qpos"], b["qpos"])
 
 
-def test_charger_hangs_level_whatever_the_hand_pitch(env):
-    """With the gripper open the charger pivots on its pin: the steep hand pitches by about 1.4 rad,
-    the prong stays level."""
-    expert = sim.make_expert(TASK, posture=1.0, seed=0)
-    obs, _ = env.reset(seed=VALIDATION_SEED)
-    for _ in range(32):  # approach: the prong 4 cm in front of the mouth, settled
-        obs, *_ = env.step(expert(obs))
-    hand_x = env.data.xmat[env.task.grip].reshape(3, 3)[:, 0]
-    assert np.arcsin(-hand_x[2]) > 1.2  # the right gripper points steeply down
-    assert abs(_prong_slope(env)) < 0.03
-
-
-def test_fit_does_not_engage_on_a_touch_off_the_mouth(env):
-    """The same plan aimed 12 mm above the bore's axis: the prong's tip meets the socket's face
-    beside the bore, pressed by the servos; the fit never engages and nothing goes in."""
-    seed = VALIDATION_SEED
-    obs, _ = env.reset(seed=seed)
-    aimed = {**obs, "object_state": obs["object_state"] + np.array([0, 0, 0, 0, 0, 0.012, 0, 0])}
-    expert = sim.make_expert(TASK, posture=0.0, seed=seed)
-    expert(aimed)  # plan from the shifted mouth; later calls follow that plan
-    closest = []
-    obs, info = _run(
-        env, lambda o: expert(o), seed, lambda e: closest.append(e.task._tip_in_mouth(e.data)[0])
-    )
-    local = np.array(closest)
-    at_face = np.abs(local[:, 0]) < 0.003
-    assert at_face.sum() > 10  # the tip reached the mouth's plane and stayed there ...
-    assert np.abs(local[at_face, 1:]).max(axis=1).min() > ENGAGE_LATERAL  # ... off the bore's axis
-    assert obs["object_state"][7] == 0.0 and obs["object_state"][6] < 1e-3 and not info["success"]
-
-
-def test_grip_locks_only_when_the_gripper_closes(env):
-    """The compatible expert enters the mouth (the fit engages) and closes its gripper (the pin
-    locks); the same plan with the gripper held open never locks the pin."""
-    seed = VALIDATION_SEED + 1
-    for opening, locks in ((None, True), (1.0, False)):
-        expert = sim.make_expert(TASK, posture=0.0, seed=seed)
-        locked = []
+def test_grasps_engage_only_when_the_gripper_closes(env):
+    """The compatible expert with both grippers held open touches the objects but never grasps
+    them; with its own gripper commands it grasps both."""
+    for opening, grasps in ((1.0, False), (None, True)):
+        expert = sim.make_expert(TASK, posture=0.0, seed=SEED, style="steady")
+        seen = []
 
         def policy(obs, expert=expert, opening=opening):
             action = expert(obs)
             if opening is not None:
-                action[13] = opening
+                action[[6, 13]] = opening
             return action
 
-        obs, _ = _run(
-            env, policy, seed, lambda e, locked=locked: locked.append(e.data.eq_active[e.task.lock])
+        _run(
+            env,
+            policy,
+            SEED,
+            steps=60,
+            watch=lambda e, o, seen=seen: seen.append(o["object_state"][16:20].copy()),
         )
-        assert obs["object_state"][7] == 1.0  # the fit engaged either way
-        assert any(locked) == locks
+        seen = np.array(seen)
+        assert seen[:, 2:].max(axis=0).min() == 1.0  # both pads touched their objects
+        assert bool(seen[:, :2].max(axis=0).min()) == grasps
 
 
-def test_random_walk_and_rescue(env):
-    """A random walk of the setpoints neither engages the fit nor inserts anything; the steep expert
-    fails, and succeeds with the arm torque limits raised tenfold (its failure is the torque
-    limits' doing)."""
-    for seed in (VALIDATION_SEED, VALIDATION_SEED + 1):
-        obs, info = _run(env, RandomWalk(env, seed), seed)
-        assert obs["object_state"][7] == 0.0 and not info["success"]
-    strong = sim.make(TASK, torque_scale=10.0)
-    for seed in (VALIDATION_SEED + 2, VALIDATION_SEED + 3):
-        weak = run_episode(env, sim.make_expert(TASK, posture=1.0, seed=seed), seed)
-        rescued = run_episode(strong, sim.make_expert(TASK, posture=1.0, seed=seed), seed)
-        assert weak.object_state[-1, 7] == 1.0 and weak.object_state[-1, 6] < DEPTH / 5  # entered, stuck
-        assert rescued.success and rescued.object_state[-1, 6] > DEPTH
-    strong.close()
+def test_compatible_expert_picks_both_and_enters_the_mouth(env):
+    expert = sim.make_expert(TASK, posture=0.0, seed=SEED, style="steady")
+    lateral = []
+
+    def watch(e, obs):
+        lateral.append(np.abs(e.task._tip_in_mouth(e.data)[0][1:]).max())
+
+    obs, _ = _run(env, expert, SEED, steps=95, watch=watch)
+    assert obs["object_state"][15] == 1.0  # the fit engaged: aligned in the bore
+    assert min(lateral) <= ENGAGE_LATERAL
 
 
-@pytest.mark.slow
-def test_random_walk_and_rescue_on_50_seeds(env):
-    seeds = [VALIDATION_SEED + i for i in range(50)]
-    walks = [run_episode(env, RandomWalk(env, [s, 99]), s).success for s in seeds]
-    strong = sim.make(TASK, torque_scale=10.0)
-    rescued = [run_episode(strong, sim.make_expert(TASK, "incompatible", seed=s), s).success for s in seeds]
-    strong.close()
-    assert np.mean(walks) == 0.0 and np.mean(rescued) >= 0.8
+def test_idle_never_succeeds(env):
+    from manidp.sim.validate import HoldStart
+
+    obs, info = _run(env, HoldStart(), SEED + 1)
+    assert not info["success"] and obs["object_state"][15] == 0.0
+
+
+def _expert_success(posture, difficulty, seed=SEED, **env_kwargs):
+    """Whether the steady expert at `posture` inserts the charger at friction `difficulty`."""
+    from manidp.sim.env import BimanualEnv
+
+    e = BimanualEnv(TASK, **env_kwargs)
+    try:
+        expert = sim.make_expert(TASK, posture=posture, seed=seed, style="steady")
+        obs, info = e.reset(seed=seed, options={"difficulty": difficulty})
+        for _ in range(e.task.info.episode_steps):
+            obs, _, _, _, info = e.step(expert(obs))
+            if info["success"]:
+                break
+        return info["success"]
+    finally:
+        e.close()
+
+
+def test_posture_decides_through_the_torque_limits():
+    """At the hardest friction the level (compatible) grasp inserts, the steep one does not; at
+    260 N the steep one fails too, and inserts once the arms' torque limits are raised tenfold;
+    at the easiest friction it inserts (a margin, not a gate)."""
+    lo, hi = sim.make(TASK).task.info.difficulty
+    assert _expert_success(0.0, hi)
+    assert not _expert_success(1.0, hi)
+    assert not _expert_success(1.0, 260.0)
+    assert _expert_success(1.0, 260.0, torque_scale=10.0)
+    assert _expert_success(1.0, lo)
+
+
+def test_posture_map_is_continuous():
+    from manidp.sim.tasks.charger_plugging import posture_pitch
+
+    s = np.linspace(0, 1, 201)
+    p = np.array([posture_pitch(v) for v in s])
+    assert np.all(np.diff(p) > 0) and np.abs(np.diff(p)).max() < 0.02
