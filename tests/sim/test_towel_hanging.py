@@ -1,12 +1,12 @@
-"""Towel hanging: the grasp (held from the start, released for good by opening), and the mechanism:
-the level expert fails for want of elbow torque, and succeeds once the torque limits are raised."""
+"""Towel hanging v1: the towel starts free on its rest (nothing attached), placed at random; both
+hands grasp the top panel's ends by closing grasps and the steep (compatible) expert hangs it."""
 
 import numpy as np
 import pytest
 
 from manidp import sim
 from manidp.sim.rollout import run_episode
-from manidp.sim.tasks.towel_hanging import BAR_RADIUS, START_Z
+from manidp.sim.tasks.towel_hanging import REST_HEIGHT, SLAT_HALF_THICKNESS
 
 
 @pytest.fixture(scope="module")
@@ -16,78 +16,72 @@ def env():
     e.close()
 
 
-def test_spaces_and_start_state(env):
-    obs, info = env.reset(seed=5)
-    assert env.observation_space.contains(obs) and obs["object_state"].shape == (11,)
-    np.testing.assert_allclose(obs["bme"], env.arm.bam(obs["qpos"]).numpy())
+def test_start_state_is_free_and_hidden_mass_does_not_show(env):
     lo, hi = env.task.info.difficulty
-    assert lo <= info["difficulty"] <= hi and not info["success"]
-    np.testing.assert_allclose(env.model.body_mass[env.task.slats].sum(), info["difficulty"])
-    assert obs["object_state"][9:11].tolist() == [1.0, 1.0]  # both corners held at the start
-    # the top edge hangs between the two grasp points (the points between the fingers)
-    grasp = [env.data.site_xpos[env.model.site(f"{s}/ee").id] for s in ("left", "right")]
-    np.testing.assert_allclose(obs["object_state"][:3], np.mean(grasp, axis=0), atol=5e-3)
+    obs_lo, info = env.reset(seed=60000, options={"difficulty": lo})
+    assert env.observation_space.contains(obs_lo) and obs_lo["object_state"].shape == (14,)
+    assert not env.data.eq_active.any() and obs_lo["object_state"][12:14].tolist() == [0.0, 0.0]
+    np.testing.assert_allclose(env.model.body_mass[env.task.slats].sum(), lo)
+    assert obs_lo["object_state"][2] < REST_HEIGHT + 2 * SLAT_HALF_THICKNESS  # lying on its rest
+    obs_hi, _ = env.reset(seed=60000, options={"difficulty": hi})
+    for key in ("qpos", "qvel", "object_state"):
+        np.testing.assert_allclose(obs_lo[key], obs_hi[key], atol=1e-12)
+    assert not info["success"]
 
 
-def test_grasp_holds_releases_on_opening_and_never_reengages_on_touch(env):
-    obs, _ = env.reset(seed=1)
-    hold = obs["qpos"].copy()
-    hold[[6, 13]] = 0.0
-    lifted = hold.copy()
-    lifted[[1, 8]] -= 0.15  # shoulders back: the hands rise and carry the towel's top edge up
-    for _ in range(10):
-        obs, *_ = env.step(lifted)
-    assert obs["object_state"][9:11].tolist() == [1.0, 1.0] and obs["object_state"][2] > START_Z + 0.02
-    opened = lifted.copy()
-    opened[13] = 1.0  # right gripper opens: its corner is released, the left one still held
-    obs, *_ = env.step(opened)
-    assert obs["object_state"][9:11].tolist() == [1.0, 0.0]
-    opened[6] = 1.0
-    obs, *_ = env.step(opened)
-    assert obs["object_state"][9:11].tolist() == [0.0, 0.0]
-    # open grippers pressed down onto the fallen towel, then closed on it: no grasp comes back
+def test_towel_lies_on_the_table_not_through_it(env):
+    for seed in (60013, 60014):
+        env.reset(seed=seed)
+        z = env.data.geom_xpos[env.task.slat_geoms][:, 2]
+        assert z.min() > SLAT_HALF_THICKNESS - 0.002
+
+
+def test_placement_ranges(env):
+    towel, bar = [], []
+    for s in range(60100, 60160):
+        obs, _ = env.reset(seed=s)
+        towel.append(obs["object_state"][:2])
+        bar.append(obs["object_state"][9:11])
+    t_span, b_span = np.ptp(towel, axis=0), np.ptp(bar, axis=0)
+    assert sorted(t_span)[0] >= 0.08 and sorted(t_span)[1] >= 0.17
+    assert (b_span >= 0.08).all()
+
+
+def test_compatible_expert_grasps_from_the_table_and_hangs_the_towel(env):
+    expert = sim.make_expert("towel_hanging", posture=0.0, seed=60000, style="steady")
+    rec = run_episode(env, expert, 60000, until_done=True, options={"difficulty": 33.0})
+    held = rec.object_state[:, 12:14]
+    assert not held[0].any() and held.all(axis=1).any()  # not held at the start, both grasped later
+    assert rec.success and not held[-1].any()
+
+
+def test_open_grippers_touching_the_towel_never_grasp(env):
+    """The expert's approach and press with the grippers kept open: touches, but no grasp."""
+    obs, _ = env.reset(seed=60001)
+    expert = sim.make_expert("towel_hanging", posture=0.0, seed=60001, style="steady")
     touched = False
-    for k in range(25):
-        a = hold.copy()
-        a[[1, 8]] += 0.01 * k  # shoulders forward: the hands sink onto the towel lying below them
-        a[[6, 13]] = 1.0 if k < 15 else 0.0
-        obs, _, _, _, info = env.step(a)
-        pads = {env.model.geom(f"{s}/pad").id for s in ("left", "right")}
-        slats = set(env.task.slat_geoms.tolist())
-        touched |= any(
-            {c.geom1, c.geom2} & pads and {c.geom1, c.geom2} & slats
-            for c in env.data.contact[: env.data.ncon]
-        )
-        assert obs["object_state"][9:11].tolist() == [0.0, 0.0] and not info["success"]
-    assert touched  # the pads did touch the towel
+    for _ in range(40):
+        a = expert(obs)
+        a[[6, 13]] = 1.0
+        obs, *_ = env.step(a)
+        touched |= any(g.touching(env.data) for g in env.task.grasps)
+        assert obs["object_state"][12:14].tolist() == [0.0, 0.0]
+    assert touched
 
 
-def test_success_needs_the_towel_over_the_bar(env):
-    rec = run_episode(env, sim.make_expert("towel_hanging", posture=0.0, seed=2), seed=2)
-    assert rec.success
-    d, t = env.data, env.task
-    pos = d.geom_xpos[t.slat_geoms]
-    assert (pos[:, 1] < t.bar[1]).any() and (pos[:, 1] > t.bar[1]).any()
-    assert t._com(env.model, d)[2] < t.bar[2] + BAR_RADIUS
-    assert rec.object_state[-1][9:11].tolist() == [0.0, 0.0]
+def test_posture_is_a_torque_margin():
+    """The flatter (incompatible) grip hangs a light towel and, with tenfold torque, the heaviest one;
+    with the nominal limits it drops the heaviest towel, which the steep grip still hangs."""
+    env = sim.make("towel_hanging")
+    lo, hi = env.task.info.difficulty
+    seed = 60606
 
+    def run(e, p, m):
+        expert = sim.make_expert("towel_hanging", posture=p, seed=seed, style="steady")
+        return run_episode(e, expert, seed, until_done=True, options={"difficulty": m}).success
 
-@pytest.mark.parametrize("seed", [0, 3])
-def test_level_expert_is_rescued_by_tenfold_torque(seed):
+    assert run(env, 1.0, lo) and not run(env, 1.0, hi) and run(env, 0.0, hi)
+    env.close()
     rescue = sim.make("towel_hanging", torque_scale=10.0)
-    rec = run_episode(rescue, sim.make_expert("towel_hanging", posture=1.0, seed=seed), seed)
+    assert run(rescue, 1.0, hi)
     rescue.close()
-    assert rec.success
-
-
-@pytest.mark.slow
-def test_capacity_rescue_on_50_seeds():
-    rescue = sim.make("towel_hanging", torque_scale=10.0)
-    wins = [
-        run_episode(
-            rescue, sim.make_expert("towel_hanging", "incompatible", seed=10_000 + i), 10_000 + i
-        ).success
-        for i in range(50)
-    ]
-    rescue.close()
-    assert np.mean(wins) >= 0.8
