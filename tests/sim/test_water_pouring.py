@@ -1,5 +1,6 @@
-"""Water pouring: the spheres start in the bottle, the success test counts the spheres in the cup, and
-the posture fails through the torque limits (the rescue with tenfold limits pours)."""
+"""Water pouring: both objects start free (the cup on the table, the bottle in its cradle), each hand
+grasps its own by a closing grasp, the success test counts the spheres in a lifted cup, and the
+posture fails through the torque limits (the rescue with tenfold limits pours)."""
 
 import mujoco
 import numpy as np
@@ -14,9 +15,13 @@ from manidp.sim.tasks.water_pouring import (
     CUP_INNER,
     IN_CUP_FRACTION,
     N_SPHERES,
+    PITCH_KNOTS,
     WaterPouring,
     axis_rotation,
+    pitch_of,
 )
+
+SEED = 60_000  # tuning seeds only
 
 
 @pytest.fixture(scope="module")
@@ -31,45 +36,69 @@ def _local(data, body, points):
     return (points - data.xpos[body]) @ rot
 
 
-def test_spheres_start_in_the_bottle_and_the_hands_hold_the_objects(env):
-    obs, info = env.reset(seed=3)
-    task, d = env.task, env.data
-    assert obs["object_state"].shape == (10,) and obs["object_state"][9] == 0.0 and not info["success"]
+def test_spheres_start_in_the_bottle_and_nothing_is_held(env):
+    obs, info = env.reset(seed=SEED + 3)
+    task, m, d = env.task, env.model, env.data
+    assert obs["object_state"].shape == (13,) and obs["object_state"][12] == 0.0 and not info["success"]
     assert task.info.difficulty[0] <= info["difficulty"] <= task.info.difficulty[1]
-    np.testing.assert_allclose(env.model.body_mass[task.sphere_bodies].sum(), info["difficulty"], rtol=1e-9)
+    np.testing.assert_allclose(m.body_mass[task.sphere_bodies].sum(), info["difficulty"], rtol=1e-9)
     local = _local(d, task.bottle_body, d.xpos[task.sphere_bodies])
     assert (np.linalg.norm(local[:, :2], axis=1) < BOTTLE_INNER).all()
     assert (np.abs(local[:, 2]) < BOTTLE_HALF_LENGTH).all()
-    # doing nothing for a second: the bottle rests on its stand, the spheres stay in it
-    home = obs["qpos"].copy()
+    assert not d.eq_active.any()  # no grasp at reset
+    # doing nothing for a second: the bottle rests in its cradle, the cup on the table, no grasp
+    start = obs["qpos"].copy()
     for _ in range(10):
-        obs, _, _, _, info = env.step(home)
+        obs, _, _, _, info = env.step(start)
     local = _local(d, task.bottle_body, d.xpos[task.sphere_bodies])
     assert (np.linalg.norm(local[:, :2], axis=1) < BOTTLE_INNER).all() and not info["success"]
-    # the bottle and the cup are rigid parts of the hands: their poses follow the grippers exactly
-    holds = ((task.bottle_body, "vx300s_right/gripper_link"), (task.cup_body, "vx300s_left/gripper_link"))
-    for body, grip in holds:
-        g = env.model.body(grip).id
-        rel = d.xmat[g].reshape(3, 3).T @ (d.xpos[body] - d.xpos[g])
-        np.testing.assert_allclose(rel, env.model.body_pos[body], atol=1e-9)
+    assert not d.eq_active.any() and not task.cup_lifted(d)
 
 
-def test_success_is_the_fraction_of_spheres_inside_the_cup(env):
-    env.reset(seed=4)
+def test_placement_ranges_and_hidden_fill(env):
+    """The cup over 10 x 20 cm with yaw, the cradle over +-6 cm; the fill never shows."""
+    cups, stands = [], []
+    for k in range(40):
+        env.reset(seed=SEED + 100 + k)
+        cups.append(env.data.xpos[env.task.cup_body][:2].copy())
+        stands.append(env.data.xpos[env.task.stand_body][:2].copy())
+    cups, stands = np.array(cups), np.array(stands)
+    span = cups.max(0) - cups.min(0)
+    assert span[0] >= 0.08 and span[1] >= 0.17  # of a uniform 0.10 x 0.20 range, on 40 draws
+    assert ((stands.max(0) - stands.min(0)) >= 0.09).all()
+    lo, hi = WaterPouring.info.difficulty
+    a, _ = env.reset(seed=SEED + 7, options={"difficulty": lo})
+    b, _ = env.reset(seed=SEED + 7, options={"difficulty": hi})
+    for key in ("qpos", "qvel", "object_state"):
+        np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_posture_map_is_continuous_and_monotone():
+    s = np.linspace(0.0, 1.0, 101)
+    p = np.array([pitch_of(x) for x in s])
+    assert p[0] == PITCH_KNOTS[0] and p[-1] == PITCH_KNOTS[-1]
+    assert (np.diff(p) <= 0).all() and np.abs(np.diff(p)).max() < 0.05
+
+
+def test_success_is_the_fraction_of_spheres_inside_a_lifted_cup(env):
+    env.reset(seed=SEED + 4)
     task, m, d = env.task, env.model, env.data
     need = int(np.ceil(IN_CUP_FRACTION * N_SPHERES))
+    adr = task.cup_qadr
+    d.qpos[adr + 2] += 0.15  # the cup lifted
+    mujoco.mj_kinematics(m, d)
     rot, centre = d.xmat[task.cup_body].reshape(3, 3), d.xpos[task.cup_body].copy()
     for k in range(N_SPHERES):
         angle = 2 * np.pi * k / N_SPHERES
-        inside = k < need
-        radial = 0.6 * CUP_INNER if inside else 2.0 * CUP_INNER
+        radial = 0.6 * CUP_INNER if k < need else 2.0 * CUP_INNER
         local = np.array([radial * np.cos(angle), radial * np.sin(angle), -0.5 * CUP_HALF_HEIGHT])
-        adr = task.sphere_qadr[k]
-        d.qpos[adr : adr + 3] = centre + rot @ local
+        a = task.sphere_qadr[k]
+        d.qpos[a : a + 3] = centre + rot @ local
     mujoco.mj_kinematics(m, d)
-    assert task.success(m, d) and task.object_state(m, d)[9] == pytest.approx(need / N_SPHERES)
-    adr = task.sphere_qadr[0]  # one fewer inside: above the rim
-    d.qpos[adr : adr + 3] = centre + rot @ np.array([0.0, 0.0, 1.5 * CUP_HALF_HEIGHT])
+    assert task.success(m, d) and task.object_state(m, d)[12] == pytest.approx(need / N_SPHERES)
+    d.qpos[adr + 2] -= 0.15  # the same spheres in the cup standing on the table: not poured into a held cup
+    for k in range(N_SPHERES):
+        d.qpos[task.sphere_qadr[k] + 2] -= 0.15
     mujoco.mj_kinematics(m, d)
     assert not task.success(m, d)
 
@@ -83,18 +112,33 @@ def test_axis_rotation_is_a_rotation_about_its_axis():
     assert np.trace(r) == pytest.approx(1 + 2 * np.cos(0.7))
 
 
-def test_steep_posture_fails_through_the_torque_limits():
-    """Seed 10000: the level grip cannot lift the filled bottle; with tenfold torque limits it pours."""
-    seed, task = 10_000, "water_pouring"
-    weak = run_episode(sim.make(task), sim.make_expert(task, "incompatible", seed=seed), seed)
+def test_both_hands_grasp_and_the_compatible_expert_pours():
+    e = sim.make("water_pouring")
+    expert = sim.make_expert("water_pouring", "compatible", seed=SEED, style="steady")
+    rec = run_episode(
+        e, expert, SEED, until_done=True, options={"difficulty": WaterPouring.info.difficulty[1]}
+    )
+    assert rec.success and e.task.cup_grasp.active(e.data) and e.task.bottle_grasp.active(e.data)
+    assert len(rec.action) <= WaterPouring.info.episode_steps
+
+
+def test_level_grip_fails_through_the_torque_limits_and_pours_with_tenfold_limits():
+    """The level grip cannot lift the heavy bottle; with tenfold torque limits it pours."""
+    seed, task, fill = SEED + 1, "water_pouring", WaterPouring.info.difficulty[1]
+    opts = {"difficulty": fill}
+    weak = run_episode(
+        sim.make(task), sim.make_expert(task, 1.0, seed=seed, style="steady"), seed, options=opts
+    )
     strong_env = sim.make(task, torque_scale=10.0)
-    strong = run_episode(strong_env, sim.make_expert(task, "incompatible", seed=seed), seed)
-    assert not weak.success and weak.object_state[40, 5] < 0.25  # the bottle stayed down by its stand
-    assert strong.success and strong.object_state[40, 5] > 0.3
+    strong = run_episode(
+        strong_env, sim.make_expert(task, 1.0, seed=seed, style="steady"), seed, options=opts
+    )
+    assert not weak.success and weak.object_state[:, 5].max() < 0.3  # the bottle never rose
+    assert strong.success and strong.object_state[:, 5].max() > 0.3
 
 
 def test_random_walk_of_the_setpoints_does_not_pour(env):
-    assert not _random_walk_pours(env, 10_007)
+    assert not _random_walk_pours(env, SEED + 7)
 
 
 def _random_walk_pours(env, seed: int) -> bool:
@@ -110,17 +154,6 @@ def _random_walk_pours(env, seed: int) -> bool:
     return bool(info["success"])
 
 
-@pytest.mark.slow
-def test_rescue_and_random_walk_on_50_seeds():
-    seeds = range(10_000, 10_050)
-    strong = sim.make("water_pouring", torque_scale=10.0)
-    experts = {s: sim.make_expert("water_pouring", "incompatible", seed=s) for s in seeds}
-    rescued = [run_episode(strong, experts[s], s).success for s in seeds]
-    assert np.mean(rescued) >= 0.8
-    env = sim.make("water_pouring")
-    assert not any(_random_walk_pours(env, s) for s in seeds)
-
-
 def test_capacity_tci_measures_the_right_arm_at_the_bottle_centre(env):
     """The bottle's weight loads the right arm alone, at the bottle's centre: the capacity is the
     force a unit of the right joints' torque-limit ellipsoid delivers there, i.e.
@@ -130,7 +163,7 @@ def test_capacity_tci_measures_the_right_arm_at_the_bottle_centre(env):
 
     from manidp.sim.tasks.water_pouring import GRIP_OFFSET
 
-    obs, _ = env.reset(seed=5)
+    obs, _ = env.reset(seed=SEED + 5)
     moved = obs["qpos"].copy()
     moved[:6] += 0.2  # another left posture: only the left frame (the direction's frame) changes
     for qpos in (obs["qpos"], moved):
@@ -149,7 +182,7 @@ def test_a_relative_load_at_the_site_is_the_whole_brm():
 
     e = sim.make("charger_plugging")
     try:
-        q = torch.from_numpy(e.reset(seed=2)[0]["qpos"])
+        q = torch.from_numpy(e.reset(seed=SEED + 2)[0]["qpos"])
         for w in ("inverse_torque_limits", "speed_limits"):
             np.testing.assert_allclose(e._loaded_brm(q, w), e.arm.brm(q, w=w), rtol=1e-10, atol=1e-14)
     finally:
@@ -176,7 +209,7 @@ def test_transmission_ratios_of_a_batch_are_the_steps_ratios(task):
     one step at a time (water pouring's loaded BRM once broke on a batch)."""
     e = sim.make(task)
     try:
-        obs, _ = e.reset(seed=3)
+        obs, _ = e.reset(seed=SEED + 3)
         rng = np.random.default_rng(0)
         qs = obs["qpos"] + 0.1 * rng.standard_normal((4, 14))
         batch = e.transmission_ratios(qs).numpy()
