@@ -127,7 +127,7 @@ def _print_validation(task: str, args: argparse.Namespace, result: dict) -> None
     mixed = result["mixed"]
     print(
         f"  mixed demonstrations: {mixed['kept']} of {mixed['episodes']} kept; kept posture std "
-        f"{mixed['kept_posture_std']}, share with s > 0.5 {mixed['kept_less_compatible']}"
+        f"{_fmt(mixed['kept_posture_std'])}, share with s > 0.5 {_fmt(mixed['kept_less_compatible'])}"
     )
     for name, spread in result["spread"].items():
         if spread.get("demonstrations"):
@@ -156,6 +156,10 @@ def _print_validation(task: str, args: argparse.Namespace, result: dict) -> None
             print(f"    {expert:12s} {fractions}  at the limit: {demand[expert][f'{key}_saturated_joints']}")
     failed = [k for k, c in result["criteria"].items() if not c["holds"]]
     print("  valid: yes" if result["valid"] else f"  valid: no ({', '.join(failed)} fail)")
+
+
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
 
 
 def _validation_videos(task: str, folder: Path) -> list[Path]:
