@@ -117,4 +117,3 @@ def test_gym_ids_are_v1_and_pass_check_env(task):
         check_env(e.unwrapped, skip_render_check=True)
     finally:
         e.close()
-
