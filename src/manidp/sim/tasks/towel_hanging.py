@@ -370,8 +370,9 @@ class TowelHanging(Task):
             grasp.update(model, data)
 
     def _com(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
-        m = model.body_mass[self.slats]
-        return (m[:, None] * data.xipos[self.slats]).sum(0) / m.sum()
+        # the slats weigh the same (apply_difficulty): their mean position, which, unlike the
+        # mass-weighted sum, does not round differently with the hidden mass
+        return data.xipos[self.slats].mean(0)
 
     def object_state(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         top = self.slats[0]
