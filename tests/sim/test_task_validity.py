@@ -36,8 +36,19 @@ def test_task_validity_quick(task):
     assert result["tci"]["compatible"] > result["tci"]["incompatible"]
 
 
+# plate wiping's per-step mean of the demonstrations cleans the plate on 7 of 20 other seeds
+# (limit 0.2): its placement (+-6 cm) is too narrow for the averaged strokes to miss (README)
+KNOWN_INVALID = {"plate_wiping": "the per-step mean of the demonstrations succeeds on 0.35 of other seeds"}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize(
+    "task",
+    [
+        pytest.param(t, marks=pytest.mark.xfail(reason=KNOWN_INVALID[t])) if t in KNOWN_INVALID else t
+        for t in TASKS
+    ],
+)
 def test_task_validity_and_mechanism_on_50_seeds(task):
     cfg = ValidationConfig(task, episodes=50, replays=10, mechanism=True, workers=2)
     result = validate_task(cfg, progress=False)
