@@ -2,6 +2,8 @@
 scale of standard benchmarks, nothing held by a hand at reset, the hidden demand invisible in the
 first observation, and a recorded demonstration that fails when replayed open loop elsewhere."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -114,6 +116,9 @@ def test_gym_ids_are_v1_and_pass_check_env(task):
     assert gid.replace("-v1", "-v0") not in gym.registry
     e = gym.make(gid)
     try:
-        check_env(e.unwrapped, skip_render_check=True)
+        with warnings.catch_warnings():
+            # the checker's advice on unbounded observations and unnormalised actions: by design
+            warnings.filterwarnings("ignore", message=".*(infinity|symmetric and normalized).*")
+            check_env(e.unwrapped, skip_render_check=True)
     finally:
         e.close()
