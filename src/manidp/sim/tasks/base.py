@@ -104,10 +104,10 @@ class Task(ABC):
     def apply_difficulty(self, model: mujoco.MjModel, data: mujoco.MjData, value: float) -> None:
         """Set the hidden difficulty `value` in the model (mass, friction loss, ...)."""
 
+    @abstractmethod
     def expert_phases(self, arm, obs: dict, style) -> list:
         """The closed-loop expert's phases (`manidp.sim.experts.Phase`) for an episode whose first
         observation is `obs`, for the operator `style` (`manidp.sim.teleop.OperatorStyle`)."""
-        raise NotImplementedError(f"task {self.info.name!r} has no scripted expert")
 
     @abstractmethod
     def object_state(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
