@@ -2,7 +2,7 @@ import pytest
 from scipy import stats as sps
 
 from manidp.errors import InvalidInputError
-from manidp.eval.stats import mcnemar_exact, wilson_interval
+from manidp.utils.stats import mcnemar_exact, wilson_interval
 
 
 @pytest.mark.parametrize(("k", "n"), [(0, 10), (8, 10), (41, 50), (50, 50), (1, 1), (27, 100)])
