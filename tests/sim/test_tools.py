@@ -7,7 +7,16 @@ import pytest
 from manidp.cli import main
 from manidp.errors import InvalidInputError
 from manidp.sim.demos import DemoConfig, existing_episodes, generate_demos
-from manidp.sim.validate import CRITERIA, RandomWalk, ValidationConfig, _mean_actions, _spread, validate_task
+from manidp.sim.validate import (
+    CRITERIA,
+    SEED_BLOCK,
+    RandomWalk,
+    ValidationConfig,
+    _mean_actions,
+    _spread,
+    validate_task,
+    validity_table,
+)
 from manidp.viz.sweep import plot_posture_sweep, plot_validity_grid
 
 KEYS = (
@@ -177,3 +186,27 @@ def test_validation_is_the_same_with_worker_processes(touch_ball_task):
     one = validate_task(ValidationConfig(**cfg), progress=False)
     two = validate_task(ValidationConfig(**cfg, workers=2), progress=False)
     assert one == two
+
+
+def test_seed_offset_moves_every_seed_and_the_table_gives_intervals(touch_ball_task):
+    cfg = dict(
+        task=touch_ball_task, episodes=2, replays=1, other_seeds=1, mixed=2, mean_episodes=1, grid_seeds=1
+    )
+    cfg.update(grid_postures=(0.0,), grid_levels=(1.0,))
+    base = validate_task(ValidationConfig(**cfg), progress=False)
+    moved = validate_task(ValidationConfig(**cfg, seed_offset=SEED_BLOCK), progress=False)
+    assert base["seed_offset"] == 0 and moved["seed_offset"] == SEED_BLOCK
+    for name, (first, last) in base["seeds"].items():  # every seed set moved by the block, none shared
+        assert moved["seeds"][name] == [first + SEED_BLOCK, last + SEED_BLOCK], name
+    compatible = moved["criteria"]["compatible"]
+    assert (
+        compatible["trials"] == 2
+        and compatible["interval"][0] <= compatible["value"] <= compatible["interval"][1]
+    )
+    low, high = compatible["interval"]
+    assert 0.0 <= low < high <= 1.0  # two trials: a wide interval, never a point
+    table = validity_table([moved])
+    assert f"(seeds +{SEED_BLOCK})" in table and f"({low:.2f}-{high:.2f})" in table
+    for bad in (-SEED_BLOCK, 5, 1.5):
+        with pytest.raises(InvalidInputError, match="seed_offset"):
+            validate_task(ValidationConfig(**cfg, seed_offset=bad), progress=False)

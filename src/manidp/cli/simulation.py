@@ -55,12 +55,13 @@ def _cmd_validate_task(args: argparse.Namespace) -> int:
             grid_seeds=args.grid_seeds,
             mechanism=args.mechanism,
             workers=args.workers,
+            seed_offset=args.seed_offset,
         )
         start = time.perf_counter()
         result = validate_task(cfg, progress=not args.json)
         result["seconds"] = round(time.perf_counter() - start, 1)
         if args.video:
-            result["videos"] = [str(p) for p in _validation_videos(task, args.video)]
+            result["videos"] = [str(p) for p in _validation_videos(task, args.video, args.seed_offset)]
         out = args.out if args.out is not None else (args.out_dir / f"{task}.json" if args.out_dir else None)
         pictures = []
         if out is not None:
@@ -162,9 +163,9 @@ def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.2f}"
 
 
-def _validation_videos(task: str, folder: Path) -> list[Path]:
-    """The compatible and the incompatible expert on three seeds (`VIDEO_SEED` + i), from the
-    "angle" camera: placement varies between seeds and each expert adapts to it."""
+def _validation_videos(task: str, folder: Path, seed_offset: int = 0) -> list[Path]:
+    """The compatible and the incompatible expert on three seeds (`VIDEO_SEED` + `seed_offset` + i),
+    from the "angle" camera: placement varies between seeds and each expert adapts to it."""
     from manidp.sim.env import BimanualEnv
     from manidp.sim.experts import make_expert
     from manidp.sim.rollout import run_episode
@@ -173,7 +174,7 @@ def _validation_videos(task: str, folder: Path) -> list[Path]:
     written = []
     env = BimanualEnv(task, cameras=("angle",))
     try:
-        for seed in range(VIDEO_SEED, VIDEO_SEED + 3):
+        for seed in range(VIDEO_SEED + seed_offset, VIDEO_SEED + seed_offset + 3):
             for posture in ("compatible", "incompatible"):
                 rec = run_episode(
                     env, make_expert(task, posture=posture, seed=seed), seed, record_images=True
@@ -273,6 +274,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="seeds per cell of the posture x demand grid (default 2)",
     )
     p.add_argument("--mechanism", action="store_true", help="also run capacity_rescue and demand")
+    p.add_argument(
+        "--seed-offset",
+        type=int,
+        default=0,
+        help="add this multiple of 100000 to every seed: fresh seeds for a task revalidated after a fix "
+        "(default 0)",
+    )
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     p.add_argument(
         "--out",

@@ -23,7 +23,9 @@ With `ValidationConfig.mechanism` it also proves the mechanism:
 - `demand`: the task's declared directions, kinds and demands, and the peak joint torques [N m]
   and speeds [rad/s] that both experts reach, against the joints' limits.
 `criteria` states each validity line, its threshold and whether it holds; `valid` is their
-conjunction. Episodes run in `workers` processes; the results do not depend on their number.
+conjunction, each rate with its 95 % Wilson interval. Episodes run in `workers` processes; the
+results do not depend on their number. `seed_offset` moves every seed base by whole blocks of
+`SEED_BLOCK`: a task fixed after its validation is revalidated on seeds no one has seen.
 """
 
 from __future__ import annotations
@@ -44,12 +46,14 @@ from manidp.sim.env import BimanualEnv
 from manidp.sim.experts import make_expert
 from manidp.sim.rollout import Policy, replay_actions, run_episode
 from manidp.sim.tasks import TASKS
+from manidp.utils.stats import wilson_interval
 
 VALIDATION_SEED = 10_000  # seeds VALIDATION_SEED + i, disjoint from demonstration seeds
 REPLAY_SEED = 20_000  # the recorded demonstrations replayed
 OTHER_SEED = 21_000  # the seeds they are replayed on (and their mean)
 MIXED_SEED = 22_000  # mixed-posture demonstrations
 GRID_SEED = 23_000  # the posture x demand grid
+SEED_BLOCK = 100_000  # `seed_offset` moves all the bases by whole blocks, so the sets never overlap
 RANDOM_WALK_STEP = 0.05  # rad (and gripper opening) per control step, standard deviation
 GRID_POSTURES = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 GRID_LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)  # fractions of the difficulty range, easy .. hard
@@ -83,6 +87,9 @@ class ValidationConfig:
     mechanism: bool = False  # also run capacity_rescue and demand
     rescue_scale: float = 10.0
     workers: int = 1
+    # added to every seed base: a fresh, disjoint set of seeds for a task revalidated after a fix
+    # (the fix was made after seeing the base seeds' results, so they are no longer unseen)
+    seed_offset: int = 0
 
 
 class HoldStart:
@@ -298,7 +305,33 @@ def _criteria(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
         value = values[key]
         ok = value is not None and (value >= threshold if bound == "min" else value <= threshold)
         out[key] = {"value": value, bound: threshold, "holds": bool(ok)}
+        trials = _trials(report, key)
+        if trials and value is not None:
+            ci = wilson_interval(round(value * trials), trials)
+            out[key].update(trials=trials, interval=[ci.low, ci.high])
     return out
+
+
+def _trials(report: dict[str, Any], key: str) -> int | None:
+    """The number of episodes behind the rate `key` of a report (None for a spread, not a rate)."""
+    if key in ("compatible", "incompatible", "idle", "random_walk", "capacity_rescue"):
+        return int(report["episodes"])
+    if key == "determinism":
+        return int(report["determinism"]["replays"])
+    if key in ("replay_other_seeds", "replay_mean"):
+        return int(report[key]["episodes"])
+    if key == "kept_less_compatible":
+        return int(report["mixed"]["kept"]) or None
+    return None
+
+
+def _rate_cell(report: dict[str, Any], key: str, value: float) -> str:
+    """`rate (low-high)`: the rate and its 95 % Wilson interval over the report's episodes."""
+    trials = _trials(report, key)
+    if not trials:
+        return f"{value:.2f}"
+    ci = wilson_interval(round(value * trials), trials)
+    return f"{value:.2f} ({ci.low:.2f}-{ci.high:.2f})"
 
 
 def validate_task(cfg: ValidationConfig, progress: bool = True) -> dict[str, Any]:
@@ -312,21 +345,29 @@ def validate_task(cfg: ValidationConfig, progress: bool = True) -> dict[str, Any
         values = getattr(cfg, name)
         if not values or not all(0.0 <= p <= 1.0 for p in values):
             raise InvalidInputError(f"{name} must be values in [0, 1], got {values}")
+    if not (isinstance(cfg.seed_offset, int) and cfg.seed_offset >= 0 and cfg.seed_offset % SEED_BLOCK == 0):
+        raise InvalidInputError(
+            f"seed_offset must be a non-negative multiple of {SEED_BLOCK}, got {cfg.seed_offset!r}"
+        )
     if not (np.isfinite(cfg.rescue_scale) and cfg.rescue_scale > 0):
         raise InvalidInputError(f"rescue_scale must be a finite number > 0, got {cfg.rescue_scale}")
     info = TASKS[cfg.task].info
     low, high = info.difficulty
     levels = [low + f * (high - low) for f in cfg.grid_levels]
-    seeds = [VALIDATION_SEED + i for i in range(cfg.episodes)]
+    off = cfg.seed_offset
+    validation_seed, replay_seed, other_seed, mixed_seed, grid_seed = (
+        base + off for base in (VALIDATION_SEED, REPLAY_SEED, OTHER_SEED, MIXED_SEED, GRID_SEED)
+    )
+    seeds = [validation_seed + i for i in range(cfg.episodes)]
     groups: dict[str, list[Job]] = {
         "compatible": [_job("expert", s, "compatible") for s in seeds],
         "incompatible": [_job("expert", s, "incompatible") for s in seeds],
         "idle": [_job("idle", s) for s in seeds],
         "random_walk": [_job("random_walk", s) for s in seeds],
-        "recorded": [_job("demo", REPLAY_SEED + i, "compatible") for i in range(cfg.replays)],
-        "mixed": [_job("demo", MIXED_SEED + i, "mixed") for i in range(cfg.mixed)],
+        "recorded": [_job("demo", replay_seed + i, "compatible") for i in range(cfg.replays)],
+        "mixed": [_job("demo", mixed_seed + i, "mixed") for i in range(cfg.mixed)],
     }
-    grid_seeds = [GRID_SEED + i for i in range(cfg.grid_seeds)]
+    grid_seeds = [grid_seed + i for i in range(cfg.grid_seeds)]
     for p in cfg.grid_postures:
         for d in levels:
             groups[f"grid_{p}_{d}"] = [_job("expert", s, float(p), difficulty=d) for s in grid_seeds]
@@ -334,10 +375,10 @@ def validate_task(cfg: ValidationConfig, progress: bool = True) -> dict[str, Any
         groups["rescue"] = [_job("expert", s, "incompatible", (info.limit, cfg.rescue_scale)) for s in seeds]
     res = _run_groups(cfg, groups, progress, "")
     recorded = res["recorded"]
-    other = [OTHER_SEED + i for i in range(cfg.replays * cfg.other_seeds)]
+    other = [other_seed + i for i in range(cfg.replays * cfg.other_seeds)]
     mean = _mean_actions(recorded)
     replays: dict[str, list[Job]] = {
-        "own": [_job("replay", REPLAY_SEED + i, actions=d["actions"]) for i, d in enumerate(recorded)],
+        "own": [_job("replay", replay_seed + i, actions=d["actions"]) for i, d in enumerate(recorded)],
         "other": [
             _job("replay", other[i * cfg.other_seeds + k], actions=d["actions"])
             for i, d in enumerate(recorded)
@@ -345,7 +386,7 @@ def validate_task(cfg: ValidationConfig, progress: bool = True) -> dict[str, Any
         ],
         "mean": [
             _job("replay", s, actions=mean.tolist())
-            for s in [OTHER_SEED + 500 + i for i in range(cfg.mean_episodes)]
+            for s in [other_seed + 500 + i for i in range(cfg.mean_episodes)]
         ],
     }
     rep = _run_groups(cfg, replays, progress, " (replays)")
@@ -356,12 +397,13 @@ def validate_task(cfg: ValidationConfig, progress: bool = True) -> dict[str, Any
         "task": cfg.task,
         "version": "v1",
         "episodes": cfg.episodes,
+        "seed_offset": off,
         "seeds": {
             "experts": [seeds[0], seeds[-1]],
-            "recorded": [REPLAY_SEED, REPLAY_SEED + cfg.replays - 1],
-            "replayed_on": [OTHER_SEED, OTHER_SEED + len(other) - 1],
-            "mean_replayed_on": [OTHER_SEED + 500, OTHER_SEED + 500 + cfg.mean_episodes - 1],
-            "mixed": [MIXED_SEED, MIXED_SEED + cfg.mixed - 1],
+            "recorded": [replay_seed, replay_seed + cfg.replays - 1],
+            "replayed_on": [other_seed, other_seed + len(other) - 1],
+            "mean_replayed_on": [other_seed + 500, other_seed + 500 + cfg.mean_episodes - 1],
+            "mixed": [mixed_seed, mixed_seed + cfg.mixed - 1],
             "grid": [grid_seeds[0], grid_seeds[-1]],
         },
         **{k: _rate(res[k]) for k in policies},
@@ -451,7 +493,8 @@ def _run_groups(
 
 def validity_table(reports: list[dict[str, Any]]) -> str:
     """A markdown table of validation reports, one row per task: every validity line's value
-    (rates of the episodes run), the demonstrations' spread, and whether the task is valid."""
+    (rates of the episodes run, with their 95 % Wilson intervals), the demonstrations' spread, and
+    whether the task is valid (on the rates themselves, as DESIGN's lines are stated)."""
     head = (
         "| task | compatible | incompatible | idle | random walk | rescue x10 | own-seed replay "
         "(determinism) | replay on other seeds | per-step mean | kept mixed: posture std | "
@@ -463,15 +506,16 @@ def validity_table(reports: list[dict[str, Any]]) -> str:
         mixed, spread = r["mixed"], r["spread"]["mixed_kept"]
         failed = [k for k, c in r["criteria"].items() if not c["holds"]]
         cells = [
-            r["task"],
-            f"{r['compatible']:.2f}",
-            f"{r['incompatible']:.2f}",
-            f"{r['idle']:.2f}",
-            f"{r['random_walk']:.2f}",
-            "-" if rescue is None else f"{rescue:.2f}",
+            r["task"] + (f" (seeds +{r['seed_offset']})" if r.get("seed_offset") else ""),
+            _rate_cell(r, "compatible", r["compatible"]),
+            _rate_cell(r, "incompatible", r["incompatible"]),
+            _rate_cell(r, "idle", r["idle"]),
+            _rate_cell(r, "random_walk", r["random_walk"]),
+            "-" if rescue is None else _rate_cell(r, "capacity_rescue", rescue),
             f"{r['determinism']['agreement']:.2f}",
-            f"{r['replay_other_seeds']['success']:.2f} of {r['replay_other_seeds']['episodes']}",
-            f"{r['replay_mean']['success']:.2f}",
+            _rate_cell(r, "replay_other_seeds", r["replay_other_seeds"]["success"])
+            + f" of {r['replay_other_seeds']['episodes']}",
+            _rate_cell(r, "replay_mean", r["replay_mean"]["success"]),
             "-" if mixed["kept_posture_std"] is None else f"{mixed['kept_posture_std']:.2f}",
             "-"
             if mixed["kept_less_compatible"] is None
