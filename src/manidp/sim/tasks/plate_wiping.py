@@ -3,16 +3,17 @@ wipes a dirt strip on it.
 
 The plate (its face vertical, 0.30 x 0.20 m) stands on its bottom edge on the table with a 0.24 m
 handle sticking out toward the left arm, the handle's far end resting on a short leg: one free
-body (nothing is attached to a hand at reset), placed per episode over +-6 cm in x and y with a
-yaw of +-15 deg about its centre. The left gripper approaches the handle's end level and along the
+body (nothing is attached to a hand at reset), placed per episode over +-6 cm in x and +-10 cm in
+y with a yaw of +-25 deg about its centre (the handle's end then moves over about 12 x 40 cm). The left gripper approaches the handle's end level and along the
 handle's axis, touches the end with its palm pad and closes: only then does the grasp
 (`WeldGrasp`) engage. It lifts the plate 0.20 m to a holding pose taken from where it grasped (x, y
 drawn 30 % toward a nominal point, the gripper turned to point away from the arm's first joint),
 and holds it against the press with a reaction force in its servo setpoints. The expert's IK for
 the grasp falls back to a continuation from home (`_continued_ik`) where a warm start stalls; the
-grasp approach was checked at all 27 corners and mid-points of the placement range (IK error
-< 0.2 mm), and the whole steady expert at s = 0.25 and the hardest threshold succeeds at the 8
-corners (x, y, yaw extremes).
+grasp approach was checked at all 27 corners and mid-points of the first, narrower range (+-6 cm,
++-15 deg; IK error < 0.2 mm), and the whole steady compatible expert at the hardest threshold
+succeeds at the 8 corners (x, y, yaw extremes) of the present range and at 4 mid-points of its
+edges (tuning seed 62900).
 
 The dirt strip is a row of 8 cells (0.12 x 0.08 m); dirt comes off a cell as the right pad slides
 over it (faster than 2 cm/s) while pressing with a normal force above a threshold, the hidden
@@ -34,9 +35,13 @@ one's floor (~350 N with the left's hold): a wider range would either fail compa
 the incompatible band pass too often. The deciding limit is the right arm's torque
 (`TaskInfo.limit`): with torques x10 the incompatible expert cleans at the hardest threshold.
 Measured on tuning seeds (operator style): compatible at the hardest threshold 30/30
-(60260-60289) and 8/8 corners; incompatible 5/24 (60300-60323); torque x10 8/8; idle 0/4, random
-walk 0/4; compatible demonstrations replayed on other seeds 2/24, their mean 0/5; mixed 29/40 kept,
-posture std 0.27, 34 % with s > 0.5. An expert episode costs ~3-4 s of CPU on a loaded machine
+(60260-60289); incompatible 5/24 (60300-60323); torque x10 8/8; idle 0/4, random walk 0/4; mixed
+29/40 kept, posture std 0.27, 34 % with s > 0.5. The first validation (seeds 10000+, placement
++-6 cm x +-6 cm, yaw +-15 deg) failed one line: the per-step mean of 10 demonstrations cleaned on
+7 of 20 seeds, since the palm still met the handle's end. The placement was widened to the present
+range and rechecked on tuning seeds only: the mean of 10 demonstrations (61000-61009) cleans on
+1/20 (61500-61519, 5/20 with the old range), single ones on other seeds 0/20, compatible 20/20
+and incompatible 5/20 (62000-62019); it was then revalidated on fresh seeds (`seed_offset`). An expert episode costs ~3-4 s of CPU on a loaded machine
 (half of it MuJoCo's own step).
 The held plate is loaded by the press's moment about the grasp, so the strip is short along the
 face (strokes +-4.5 cm) and the face slippery (friction 0.1): the left wrist then holds.
@@ -65,8 +70,8 @@ FOOT_FRICTION = 1.2
 FACE_FRICTION = 0.1  # the face is slippery: a stroke's drag on the held plate stays small
 HANDLE_END = -(PLATE_HALF[0] + 2 * HANDLE_HALF[0])  # m, the handle's end along the plate's x
 PLATE_AT = np.array([0.165, 0.5])  # m, world x, y of the plate's centre before the random offset
-PLACE_HALF = np.array([0.06, 0.06])  # m, half ranges of the plate's x, y
-YAW_HALF = math.radians(15.0)
+PLACE_HALF = np.array([0.06, 0.10])  # m, half ranges of the plate's x, y
+YAW_HALF = math.radians(25.0)
 LIFT = 0.20  # m, the left hand lifts the plate this much
 # the holding pose's x, y is HOLD_AT + HOLD_GAIN * (grasp - HOLD_AT) [m]
 HOLD_AT, HOLD_GAIN = np.array([-0.1, 0.5]), 0.3
