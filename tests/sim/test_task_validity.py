@@ -6,6 +6,9 @@ demand (the compatible posture succeeds there, the incompatible one fails); the 
 runs the full validation with the mechanism checks on 50 seeds, as `manidp validate-task
 --mechanism` does for the README's table."""
 
+import json
+from pathlib import Path
+
 import pytest
 
 from manidp import sim
@@ -36,22 +39,24 @@ def test_task_validity_quick(task):
     assert result["tci"]["compatible"] > result["tci"]["incompatible"]
 
 
-# plate wiping's per-step mean of the demonstrations cleans the plate on 7 of 20 other seeds
-# (limit 0.2): its placement (+-6 cm) is too narrow for the averaged strokes to miss (README)
-KNOWN_INVALID = {"plate_wiping": "the per-step mean of the demonstrations succeeds on 0.35 of other seeds"}
+PUBLISHED = Path(__file__).parents[2] / "docs" / "results" / "tasks_v1"
+
+
+def _published(task: str) -> dict:
+    return json.loads((PUBLISHED / f"{task}.json").read_text())
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "task",
-    [
-        pytest.param(t, marks=pytest.mark.xfail(reason=KNOWN_INVALID[t])) if t in KNOWN_INVALID else t
-        for t in TASKS
-    ],
-)
+@pytest.mark.parametrize("task", TASKS)
 def test_task_validity_and_mechanism_on_50_seeds(task):
-    cfg = ValidationConfig(task, episodes=50, replays=10, mechanism=True, workers=2)
+    """On the published report's own seeds (plate wiping was revalidated on fresh ones after its
+    placement was widened: `seed_offset`), which it must reproduce exactly."""
+    published = _published(task)
+    offset = published.get("seed_offset", 0)
+    cfg = ValidationConfig(task, episodes=50, replays=10, mechanism=True, workers=2, seed_offset=offset)
     result = validate_task(cfg, progress=False)
+    for key in ("compatible", "incompatible", "idle", "random_walk", "grid", "replay_mean"):
+        assert result[key] == published[key], key
     failed = {k: c for k, c in result["criteria"].items() if not c["holds"]}
     assert not failed, failed
     grid = result["grid"]["success"]
