@@ -20,6 +20,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from manidp.data.episodes import fps_attribute
 from manidp.data.recorded import RecordedEpisode
 from manidp.errors import FileFormatError
 
@@ -55,7 +56,7 @@ def read_aloha_hdf5(
             qvel = _read(f, path, "/observations/qvel") if "/observations/qvel" in f else None
             if qvel is not None and qvel.shape == qpos.shape and np.array_equal(qvel, qpos):
                 qvel = None  # X-Trainer writes qpos into qvel
-            rate = float(fps if fps is not None else f.attrs.get("fps", RECORDER_FPS))
+            rate = float(fps) if fps is not None else fps_attribute(f, path, RECORDER_FPS)
             if qvel is None and len(qpos) > 1:
                 qvel = np.gradient(qpos, 1.0 / rate, axis=0)
             attrs = {k: _plain(v) for k, v in f.attrs.items()}

@@ -19,6 +19,7 @@ import h5py
 import numpy as np
 import torch
 
+from manidp.data.layout import check_layout
 from manidp.errors import FileFormatError, InvalidInputError, ShapeError
 from manidp.robot.dual_arm import DualArm
 from manidp.spd.functions import logm
@@ -54,7 +55,8 @@ def bme_features(bme: np.ndarray) -> np.ndarray:
 def load_episode(
     path: str | Path, robot: str | None = None, kind: str = "bam", cameras: tuple[str, ...] = ()
 ) -> Episode:
-    """Read one episode; `robot` (e.g. "aloha") is needed only when the file lacks /observations/bme.
+    """Read one episode; `robot` (e.g. "aloha") is needed only when the file lacks /observations/bme
+    (qpos and action must have its 14-value layout, `manidp.data.layout`; without it, ALOHA's).
     `cameras` are read from /observations/images/<camera> as raw (T, H, W, 3) uint8 frames."""
     path = Path(path)
     try:
@@ -76,6 +78,7 @@ def load_episode(
         ("/observations/object_state", obj),
     ):
         _check_array(path, key, value, 2)
+    check_layout(path, {"/observations/qpos": qpos, "/action": action}, robot)
     if len(qpos) != len(action) or len(obj) != len(qpos) or len(qpos) == 0:
         raise FileFormatError(
             f"{path}: qpos, action and object_state must have the same number of steps (> 0), got "

@@ -51,6 +51,25 @@ def write_episode(
     return write_atomic(path, write)
 
 
+def fps_attribute(f: h5py.File, path: str | Path, default: float | None = None) -> float:
+    """The file's `fps` attribute (recording rate, Hz) as a positive number; `default` when it has
+    none. FileFormatError names the file when it holds anything else (text, an array, 0)."""
+    if "fps" not in f.attrs:
+        if default is None:
+            raise FileFormatError(f"{path} has no 'fps' attribute (the recording rate in Hz)")
+        return default
+    value = _plain(f.attrs["fps"])
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not (np.isfinite(value) and value > 0)
+    ):
+        raise FileFormatError(
+            f"{path}: the attribute 'fps' must be a positive number (the recording rate in Hz), got {value!r}"
+        )
+    return float(value)
+
+
 def read_qpos(path: str | Path) -> tuple[np.ndarray, float]:
     """(qpos (T, n), fps) of an episode; fps defaults to 10 when the file does not say."""
     path = Path(path)
@@ -61,7 +80,7 @@ def read_qpos(path: str | Path) -> tuple[np.ndarray, float]:
             if QPOS_KEY not in f:
                 raise FileFormatError(f"{path} lacks the dataset {QPOS_KEY!r} (ALOHA layout expected)")
             qpos = np.asarray(f[QPOS_KEY], dtype=np.float64)
-            fps = float(f.attrs.get("fps", 10.0))
+            fps = fps_attribute(f, path, 10.0)
     except OSError as err:
         raise FileFormatError(f"{path} is not a readable HDF5 file ({err})") from err
     if qpos.ndim != 2 or not np.isfinite(qpos).all():

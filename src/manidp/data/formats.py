@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from manidp.data.aloha_hdf5 import read_aloha_hdf5
+from manidp.data.aloha_hdf5 import fps_attribute, read_aloha_hdf5
 from manidp.data.dataset import Episode
-from manidp.data.lerobot import is_lerobot_dataset, read_lerobot
+from manidp.data.layout import check_layout, layout_width
+from manidp.data.lerobot import ACTION, STATE, is_lerobot_dataset, read_lerobot
 from manidp.data.recorded import POLICY_FPS, RecordedEpisode
 from manidp.errors import FileFormatError, InvalidInputError
 
@@ -55,7 +56,7 @@ def hdf5_at_policy_rate(folder: str | Path, policy_fps: float = POLICY_FPS) -> b
     try:
         for f in files:
             with h5py.File(f, "r") as h:
-                if float(h.attrs.get("fps", -1.0)) != policy_fps:
+                if "fps" not in h.attrs or fps_attribute(h, f) != policy_fps:
                     return False
     except OSError as err:
         raise FileFormatError(f"{f} is not a readable HDF5 file ({err})") from err
@@ -68,19 +69,30 @@ def load_recorded(
     cameras: tuple[str, ...] | None = (),
     camera_map: dict[str, str] | None = None,
     fps: float | None = None,
+    robot: str | None = None,
 ) -> list[RecordedEpisode]:
     """Every episode under `path` at its recording rate. `fps` overrides the recording rate of HDF5
-    files (default: their `fps` attribute, else ALOHA's 50 Hz)."""
+    files (default: their `fps` attribute, else ALOHA's 50 Hz). State and action must have the
+    14-value layout of `robot` (`manidp.data.layout`; default ALOHA's), checked as each is read."""
     fmt = format or detect_format(path)
     if fmt not in FORMATS:
         raise InvalidInputError(f"format must be one of {list(FORMATS)}, got {fmt!r}")
     path = Path(path)
+    layout_width(robot)  # an unknown robot is refused before any file is read
     if fmt == "lerobot":
         if fps is not None:
             raise InvalidInputError("fps= applies to HDF5 files; a LeRobot dataset states its own rate")
-        return read_lerobot(path, cameras=cameras, camera_map=camera_map)
+        episodes = read_lerobot(path, cameras=cameras, camera_map=camera_map)
+        for e in episodes:
+            check_layout(e.source, {STATE: e.qpos, ACTION: e.action}, robot)
+        return episodes
     files = [path] if path.is_file() else hdf5_files(path)
-    return [read_aloha_hdf5(f, cameras=cameras, camera_map=camera_map, fps=fps) for f in files]
+    episodes = []
+    for f in files:
+        e = read_aloha_hdf5(f, cameras=cameras, camera_map=camera_map, fps=fps)
+        check_layout(f, {"/observations/qpos": e.qpos, "/action": e.action}, robot)
+        episodes.append(e)
+    return episodes
 
 
 def load_training_episodes(
@@ -94,5 +106,5 @@ def load_training_episodes(
     policy_fps: float = POLICY_FPS,
 ) -> list[Episode]:
     """Episodes at the policy rate (10 Hz) with BMEs (computed on `robot` where missing)."""
-    recorded = load_recorded(path, format, cameras, camera_map, fps)
+    recorded = load_recorded(path, format, cameras, camera_map, fps, robot)
     return [r.downsample(policy_fps).to_episode(robot, kind) for r in recorded]

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -52,6 +53,63 @@ def is_lerobot_dataset(root: str | Path) -> bool:
     return (Path(root) / "meta" / "info.json").is_file()
 
 
+def _read_info(root: Path) -> dict[str, Any]:
+    """meta/info.json checked for what the reader uses: a JSON object with a v2.x / v3.0
+    codebase_version, a positive `fps`, `features` mapping names to objects and an integer
+    `chunks_size` (default 1000)."""
+    where = f"{root}/meta/info.json"
+    info = read_json(root / "meta" / "info.json", "LeRobot info")
+    if not isinstance(info, dict):
+        raise FileFormatError(f"{where} must hold a JSON object (LeRobot info), got {type(info).__name__}")
+    version = str(info.get("codebase_version", ""))
+    if not version.startswith(("v2", "v3")):
+        raise FileFormatError(f"{where}: codebase_version {version!r} is not v2.x or v3.0")
+    for key in ("fps", "features"):
+        if key not in info:
+            raise FileFormatError(f"{where} lacks the key {key!r}")
+    fps = info["fps"]
+    if isinstance(fps, bool) or not isinstance(fps, int | float) or not (math.isfinite(fps) and fps > 0):
+        raise FileFormatError(f"{where}: fps must be a positive number (frames per second), got {fps!r}")
+    features = info["features"]
+    if not isinstance(features, dict) or not all(isinstance(v, dict) for v in features.values()):
+        raise FileFormatError(
+            f"{where}: features must be an object mapping each feature name to {{dtype, shape, ...}}, "
+            f"got {features!r:.80}"
+        )
+    chunks = info.setdefault("chunks_size", 1000)
+    if isinstance(chunks, bool) or not isinstance(chunks, int) or chunks < 1:
+        raise FileFormatError(f"{where}: chunks_size must be a positive integer, got {chunks!r}")
+    return info
+
+
+def _template(root: Path, info: dict[str, Any], key: str, default: str | None, **fields: Any) -> str:
+    """info[key] (a path template such as data_path) filled with `fields`, or FileFormatError
+    naming the template and the placeholders it may use."""
+    template = info.get(key)
+    if template is None:
+        template = default
+    expected = ", ".join("{" + f + "}" for f in fields)
+    if not isinstance(template, str):
+        raise FileFormatError(
+            f"{root}/meta/info.json: {key} must be a path template using {expected}, got {template!r}"
+        )
+    try:
+        return template.format(**fields)
+    except (KeyError, IndexError, ValueError, AttributeError) as err:
+        raise FileFormatError(
+            f"{root}/meta/info.json: {key} {template!r} cannot be filled ({type(err).__name__}: {err}); "
+            f"expected a template using only {expected}"
+        ) from err
+
+
+def _index(root: Path, m: dict[str, Any], key: str, ep: int) -> int:
+    """An integer field of an episode's metadata row."""
+    value = m.get(key)
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise FileFormatError(f"{root}: episode {ep}'s metadata {key!r} must be an integer, got {value!r}")
+    return int(value)
+
+
 def read_lerobot(
     root: str | Path,
     cameras: tuple[str, ...] | None = (),
@@ -68,13 +126,8 @@ def read_lerobot(
     import pyarrow.parquet as pq
 
     root = Path(root)
-    info = read_json(root / "meta" / "info.json", "LeRobot info")
+    info = _read_info(root)
     version = str(info.get("codebase_version", ""))
-    if not version.startswith(("v2", "v3")):
-        raise FileFormatError(f"{root}/meta/info.json: codebase_version {version!r} is not v2.x or v3.0")
-    for key in ("fps", "features"):
-        if key not in info:
-            raise FileFormatError(f"{root}/meta/info.json lacks the key {key!r}")
     features: dict[str, Any] = info["features"]
     for key in (state_key, action_key):
         if key not in features:
@@ -112,18 +165,24 @@ def read_lerobot(
     for ep in chosen:
         m = meta[ep]
         if version.startswith("v3"):
-            path = root / info.get("data_path", V3_DATA).format(
-                chunk_index=int(m["data/chunk_index"]), file_index=int(m["data/file_index"])
-            )
+            path = root / _template(
+                root, info, "data_path", V3_DATA, chunk_index=_index(root, m, "data/chunk_index", ep),
+                file_index=_index(root, m, "data/file_index", ep),
+            )  # fmt: skip
         else:
-            chunk = ep // int(info.get("chunks_size", 1000))
-            path = root / info["data_path"].format(episode_chunk=chunk, episode_index=ep)
+            chunk = ep // info["chunks_size"]
+            path = root / _template(root, info, "data_path", None, episode_chunk=chunk, episode_index=ep)
         rows = _episode_rows(table(path), ep, m, path)
         source = f"{root}#episode{ep}"
         arrays = {
-            name: _column(rows, key, path) for name, key in OPTIONAL.items() if key in rows.column_names
+            name: _column(rows, key, path, ep) for name, key in OPTIONAL.items() if key in rows.column_names
         }
         if "bme" in arrays:
+            if arrays["bme"].shape[1] != 9:
+                raise FileFormatError(
+                    f"{path}: column {OPTIONAL['bme']!r} of episode {ep} has {arrays['bme'].shape[1]} "
+                    "values per row, expected 9 (a 3x3 matrix, row-major)"
+                )
             arrays["bme"] = arrays["bme"].reshape(-1, 3, 3)
         images = {}
         for cam in wanted:
@@ -136,8 +195,8 @@ def read_lerobot(
         attrs = {"lerobot_episode_index": ep, "task": tasks.get(task_index, "")}
         out.append(
             RecordedEpisode(
-                qpos=_column(rows, state_key, path),
-                action=_column(rows, action_key, path),
+                qpos=_column(rows, state_key, path, ep),
+                action=_column(rows, action_key, path, ep),
                 fps=fps,
                 source=source,
                 images=images,
@@ -221,22 +280,37 @@ def _episode_rows(table, ep: int, m: dict[str, Any], path: Path):
     return table
 
 
-def _column(table, key: str, path: Path) -> np.ndarray:
+def _column(table, key: str, path: Path, ep: int) -> np.ndarray:
+    """A numeric column of one episode's rows as (rows, width) float64. Every row must hold the
+    same number of numbers: rows of other lengths are refused (naming the first), never reshaped."""
     import pyarrow as pa
+    import pyarrow.compute as pc
 
     if key not in table.column_names:
         raise FileFormatError(f"{path} lacks the column {key!r}")
     col = table.column(key).combine_chunks()
-    if (
+    where = f"{path}: column {key!r} of episode {ep}"
+    listed = (
         pa.types.is_fixed_size_list(col.type)
         or pa.types.is_list(col.type)
         or pa.types.is_large_list(col.type)
-    ):
-        flat = col.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
-        if len(flat) % len(col):
-            raise FileFormatError(f"{path}: column {key!r} has rows of different lengths")
-        return flat.reshape(len(col), -1)
-    return col.to_numpy(zero_copy_only=False).astype(np.float64)[:, None]
+    )
+    values = col.type.value_type if listed else col.type
+    if not (pa.types.is_integer(values) or pa.types.is_floating(values) or pa.types.is_boolean(values)):
+        raise FileFormatError(f"{where} holds {values} values, expected numbers")
+    if col.null_count or (listed and col.flatten().null_count):
+        raise FileFormatError(f"{where} has empty (null) cells, expected a number in every cell")
+    if not listed:
+        return col.to_numpy(zero_copy_only=False).astype(np.float64)[:, None]
+    lengths = pc.list_value_length(col).to_numpy(zero_copy_only=False)
+    if len(lengths) and (lengths != lengths[0]).any():
+        row = int(np.flatnonzero(lengths != lengths[0])[0])
+        raise FileFormatError(
+            f"{where}: row {row} has {lengths[row]} values, row 0 has {lengths[0]}; every row must hold the "
+            "same number of values"
+        )
+    flat = col.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+    return flat.reshape(len(col), -1)
 
 
 def _image_column(table, key: str, path: Path) -> np.ndarray:
@@ -260,12 +334,14 @@ def _video_frames(
             start, stop = float(m[f"videos/{key}/from_timestamp"]), float(m[f"videos/{key}/to_timestamp"])
         except KeyError as err:
             raise FileFormatError(f"{root}: episode {ep} lacks the video column {err.args[0]!r}") from err
-        path = root / info.get("video_path", V3_VIDEO).format(
-            video_key=key, chunk_index=chunk, file_index=file
+        path = root / _template(
+            root, info, "video_path", V3_VIDEO, video_key=key, chunk_index=chunk, file_index=file
         )
     else:
-        chunk = ep // int(info.get("chunks_size", 1000))
-        path = root / info["video_path"].format(episode_chunk=chunk, video_key=key, episode_index=ep)
+        chunk = ep // info["chunks_size"]
+        path = root / _template(
+            root, info, "video_path", None, episode_chunk=chunk, video_key=key, episode_index=ep
+        )
         start, stop = 0.0, None
     frames = decode_video(path, start, stop)
     if len(frames) < steps:
@@ -300,10 +376,20 @@ def write_lerobot_v3(
     optional = {n: getattr(first, n) for n in OPTIONAL if getattr(first, n) is not None}
     optional = {n: v for n, v in optional.items() if v.size or n != "object_state"}
     for e in episodes:
-        if e.fps != fps or sorted(e.images) != cams or e.qpos.shape[1] != dims["qpos"]:
+        if e.fps != fps or sorted(e.images) != cams:
             raise InvalidInputError(
-                f"{e.source}: episodes differ in rate, cameras or widths from {first.source}"
+                f"{e.source}: its rate ({e.fps:g} Hz) or cameras ({cams and sorted(e.images)}) differ from "
+                f"{first.source}'s ({fps:g} Hz, {cams}); one dataset holds one rate and one set of cameras"
             )
+        widths = {**dims, **{n: v.shape[1:] for n, v in optional.items()}}
+        for name, want in widths.items():
+            value = getattr(e, name)
+            have = None if value is None else (value.shape[1] if name in dims else value.shape[1:])
+            if have != want:
+                raise InvalidInputError(
+                    f"{e.source}: {name} has {_describe(have)} per step, {first.source} has "
+                    f"{_describe(want)}; every episode of a dataset must have the same widths"
+                )
     tasks = sorted({task or str(e.attrs.get("task", "")) for e in episodes})
     task_of = {t: i for i, t in enumerate(tasks)}
     root.parent.mkdir(parents=True, exist_ok=True)
@@ -441,6 +527,15 @@ def write_lerobot_v3(
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return root
+
+
+def _describe(width: Any) -> str:
+    """'14 values', 'shape (3, 3)' or 'none' for the width messages of `write_lerobot_v3`."""
+    if width is None:
+        return "none"
+    if isinstance(width, int):
+        return f"{width} values"
+    return f"{width[0]} values" if len(width) == 1 else f"shape {tuple(width)}"
 
 
 def _write_parquet(table, path: Path) -> None:
