@@ -3,27 +3,69 @@
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
-from manidp.cli.args import (
-    positive_float,
-)
+from manidp.cli.args import ROBOTS, positive_float
+from manidp.errors import FileAccessError, InvalidInputError
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
     from manidp.data.formats import load_recorded
     from manidp.data.lerobot import write_lerobot_v3
 
-    episodes = load_recorded(args.data, args.format, cameras=None)
+    _check_out(args.out, args.data, args.overwrite)  # before any file is read
+    robot = args.robot if args.robot in ROBOTS else None  # --robot is free text for LeRobot
+    episodes = load_recorded(args.data, args.format, cameras=None, robot=robot)
     if args.fps is not None:
         episodes = [e.downsample(args.fps) for e in episodes]
     if args.to == "lerobot":
-        write_lerobot_v3(episodes, args.out, task=args.task, robot_type=args.robot)
+        _replace_folder(
+            args.out, lambda new: write_lerobot_v3(episodes, new, task=args.task, robot_type=args.robot)
+        )
     else:
-        for i, e in enumerate(episodes):
-            _write_native(e, args.out / f"episode_{i:04d}.hdf5")
+
+        def write(new: Path) -> None:
+            new.mkdir()
+            for i, e in enumerate(episodes):
+                _write_native(e, new / f"episode_{i:04d}.hdf5")
+
+        _replace_folder(args.out, write)
     print(f"converted {len(episodes)} episodes of {args.data} to {args.to} in {args.out}")
     return 0
+
+
+def _check_out(out: Path, data: Path, overwrite: bool) -> None:
+    """--out must be a new or empty folder, or (with --overwrite) one that does not hold --data."""
+    if out.exists() and not out.is_dir():
+        raise FileAccessError(f"--out {out} is a file, expected a folder (new or empty)")
+    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    if held and not overwrite:
+        raise InvalidInputError(
+            f"--out {out} is not empty (it holds {len(held)} entries, e.g. {held[0]}); choose a new or empty "
+            "folder, or pass --overwrite to replace its whole contents"
+        )
+    src, dst = data.resolve(), out.resolve()
+    if overwrite and (src == dst or dst in src.parents):
+        raise InvalidInputError(f"--out {out} holds --data {data}; --overwrite would delete the input")
+
+
+def _replace_folder(out: Path, write: Callable[[Path], object]) -> None:
+    """Build the new folder beside `out` (`write(new)`), then put it in `out`'s place; an earlier
+    `out` is removed only once the new one is complete, so a failed write leaves it as it was."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        new = work / "new"
+        write(new)
+        if out.exists():
+            os.replace(out, work / "old")
+        os.replace(new, out)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def _write_native(e, path: Path) -> None:
@@ -59,5 +101,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--task", default=None, help="task description for LeRobot (default: the episodes')")
     p.add_argument("--robot", default=None, help="robot_type recorded in LeRobot's info.json")
-    p.add_argument("--out", type=Path, required=True, help="output folder (must not exist for lerobot)")
+    p.add_argument("--out", type=Path, required=True, help="output folder: new or empty (or see --overwrite)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the whole contents of a non-empty --out (once the new data is complete)",
+    )
     p.set_defaults(func=_cmd_convert)

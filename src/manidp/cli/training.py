@@ -79,10 +79,11 @@ def _train_gmr(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     fmt = args.format or detect_format(args.data)
+    recorded = load_recorded(args.data, fmt, robot=args.robot)  # widths checked as the files are read
     data = args.data
     if not (fmt == "hdf5" and args.data.is_dir() and hdf5_at_policy_rate(args.data)):
         # recordings at another rate or a LeRobot dataset: their actions at the policy rate
-        data = [r.downsample(POLICY_FPS).action for r in load_recorded(args.data, fmt)]
+        data = [r.downsample(POLICY_FPS).action for r in recorded]
     policy = fit_gmr_policy(data, None if args.components == 0 else args.components, out=args.out)
     print(
         f"fitted GMM-GMR with K = {policy.gmm.n_components} in {time.perf_counter() - start:.1f} s; "
