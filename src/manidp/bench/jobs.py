@@ -15,9 +15,20 @@ from typing import Any
 
 from manidp.bench.stage import check_stage, finish_stage, start_stage
 from manidp.errors import InvalidInputError
-from manidp.utils.io import prepare_output_dir, read_jsonl, write_json_atomic
+from manidp.utils.io import files_fingerprint, prepare_output_dir, read_jsonl, write_json_atomic
 
 ROBOT = "aloha"
+
+
+def demos_inputs(folder: str | Path) -> dict[str, Any]:
+    """What a demonstrations folder holds now: its episode files' names and their fingerprint
+    (SHA-256 over names and contents), recorded by the demos stage and by every stage that reads
+    them, so a rerun notices a file deleted, replaced or added since."""
+    from manidp.data.dataset import episode_files
+
+    folder = Path(folder)
+    files = episode_files(folder) if folder.is_dir() and any(folder.glob("*.hdf5")) else []
+    return {"files": [f.name for f in files], "fingerprint": files_fingerprint(files)}
 
 
 def _begin(folder: str | Path, stage: str, settings: dict[str, Any]) -> tuple[dict | None, float]:
@@ -47,7 +58,8 @@ def demos_job(folder: str, settings: dict[str, Any], workers: int = 1) -> dict[s
             f"{folder}: only {summary['episodes']} of {cfg.n} demonstrations of {cfg.task} succeeded within "
             f"{cfg.n * cfg.max_tries_per_demo} tries; rerun to try further seeds"
         )
-    return finish_stage(folder, "demos", settings, {"episodes": summary["episodes"]}, started)
+    result = {"episodes": summary["episodes"], **demos_inputs(folder)}
+    return finish_stage(folder, "demos", settings, result, started)
 
 
 def profile_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[str, Any]:
@@ -58,6 +70,7 @@ def profile_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[s
     done, started = _begin(folder, "profile", settings)
     if done is not None:
         return done
+    inputs = demos_inputs(demos_dir)["fingerprint"]
     model, _, summary = fit_profile_from_episodes(
         demos_dir,
         ROBOT,
@@ -70,6 +83,7 @@ def profile_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[s
     model.save(Path(folder) / "profile.json")
     write_json_atomic(Path(folder) / "fit_summary.json", summary)
     result = {k: summary[k] for k in ("episodes", "mra_mean", "mra_std", "em_iterations", "converged")}
+    result["demos_fingerprint"] = inputs
     return finish_stage(folder, "profile", settings, result, started)
 
 
@@ -115,6 +129,7 @@ def train_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[str
         kind=settings["kind"],
         policy_overrides=overrides,
     )
+    inputs = demos_inputs(demos_dir)["fingerprint"]
     ckpt = Path(folder) / "checkpoint"
     resume = find_checkpoint(ckpt) is not None
     # a run killed before its first checkpoint left nothing to resume: start it again there
@@ -127,6 +142,7 @@ def train_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[str
     rows = read_jsonl(Path(folder) / METRICS_FILE, "training metrics")
     last = rows[-1] if rows else {}
     result = {"steps": cfg.steps, "final_loss": last.get("loss"), "final_val_loss": last.get("val_loss")}
+    result["demos_fingerprint"] = inputs
     return finish_stage(folder, "train", settings, result, started)
 
 
@@ -137,8 +153,10 @@ def gmr_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[str, 
     done, started = _begin(folder, "gmr", settings)
     if done is not None:
         return done
+    inputs = demos_inputs(demos_dir)["fingerprint"]
     policy = fit_gmr_policy(demos_dir, settings["components"], out=folder)
-    return finish_stage(folder, "gmr", settings, {"n_components": policy.gmm.n_components}, started)
+    result = {"n_components": policy.gmm.n_components, "demos_fingerprint": inputs}
+    return finish_stage(folder, "gmr", settings, result, started)
 
 
 def policy_factory(spec: dict[str, Any]):

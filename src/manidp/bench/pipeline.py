@@ -1,7 +1,8 @@
 """The benchmark's stages, in order, over every task (`manidp bench`).
 
-    OUT/bench_config.json                 the settings of the latest run (informative; each stage
-                                          checks its own settings in its stage.json)
+    OUT/bench_config.json                 the settings of what results.json reports (written once a
+                                          run has finished; each stage checks its own settings in
+                                          its stage.json)
     OUT/<task>/demos/                     episode_*.hdf5, summary.json   (demonstrations)
     OUT/<task>/profile/                   profile.json, fit_summary.json (expert SPD-GMR profile)
     OUT/<task>/train/{dp,act}/            checkpoint/, policy/, metrics.jsonl
@@ -31,11 +32,11 @@ from manidp.bench.config import BenchConfig
 from manidp.bench.executor import Job, LocalExecutor, RayExecutor, make_executor
 from manidp.bench.stage import check_stage, finish_stage, read_stage, start_stage
 from manidp.data.expert_profile import DEFAULT_SHIFT, DEFAULT_SOURCE
-from manidp.errors import InvalidInputError
+from manidp.errors import FileFormatError, InvalidInputError
 from manidp.eval.policy_eval import load_records, plot_summary, summarize
 from manidp.sim import TASK_VERSION
 from manidp.sim.tasks import TASKS
-from manidp.utils.io import prepare_output_dir, rewrite_lines, write_json_atomic
+from manidp.utils.io import prepare_output_dir, read_json, rewrite_lines, write_json_atomic
 
 CONFIG_FILE = "bench_config.json"
 
@@ -176,6 +177,18 @@ def _chunks(seed_base: int, episodes: int, size: int) -> list[tuple[int, int]]:
     return [(seed_base + i, min(size, episodes - i)) for i in range(0, episodes, size)]
 
 
+def chunk_stages(
+    plan: Plan, folder: Path, task: str, deps: dict, seed_base: int, episodes: int, label: str, videos: int
+) -> list[tuple[Path, dict]]:
+    """(folder, settings) of each chunk of one evaluation (videos of its first `videos` episodes)."""
+    out = []
+    for start, n in _chunks(seed_base, episodes, plan.cfg.eval_chunk):
+        video = max(0, min(n, videos - (start - seed_base)))
+        settings = {**plan.eval_settings(task, deps, start, n, label), "video": video}
+        out.append((folder / f"seeds_{start}-{start + n - 1}", settings))
+    return out
+
+
 def chunk_jobs(
     plan: Plan,
     folder: Path,
@@ -189,13 +202,10 @@ def chunk_jobs(
 ) -> list[Job]:
     """The unfinished chunk jobs of one evaluation (videos of its first `videos` episodes)."""
     out = []
-    for start, n in _chunks(seed_base, episodes, plan.cfg.eval_chunk):
-        chunk = folder / f"seeds_{start}-{start + n - 1}"
-        video = max(0, min(n, videos - (start - seed_base)))
-        settings = {**plan.eval_settings(task, deps, start, n, label), "video": video}
+    for chunk, settings in chunk_stages(plan, folder, task, deps, seed_base, episodes, label, videos):
         if check_stage(chunk, "eval", settings) is None:
             job = Job(
-                f"{task}/{label}/{start}",
+                f"{task}/{label}/{settings['seed_base']}",
                 jobs.eval_job,
                 {"folder": str(chunk), "spec": spec, "settings": settings},
             )
@@ -211,8 +221,8 @@ def merge_chunks(
     summary.png); its stage record (result: the summary, the per-seed successes, the chunks' time)."""
     settings = plan.eval_settings(task, deps, seed_base, episodes, label)
     done = check_stage(folder, "evaluation", settings)
-    if done is not None:
-        return done
+    if done is not None and merged_files_ok(folder):
+        return done  # else merged again from the chunks: a damaged summary.json is rewritten
     started = start_stage(folder, "evaluation", settings)
     records, seconds = [], 0.0
     for start, n in _chunks(seed_base, episodes, plan.cfg.eval_chunk):
@@ -253,6 +263,15 @@ def merge_chunks(
     return finish_stage(folder, "evaluation", settings, result, started)
 
 
+def merged_files_ok(folder: Path) -> bool:
+    """Whether a merged evaluation still has its episodes.jsonl and a readable summary.json."""
+    try:
+        summary = read_json(folder / "summary.json", "evaluation summary")
+    except FileFormatError:
+        return False
+    return isinstance(summary, dict) and (folder / "episodes.jsonl").is_file()
+
+
 def choose_scale(scales: list[float], successes: list[int]) -> float:
     """The scale with the most validation successes; ties go to the smallest scale (the least
     change from DP), so lambda = 0 is kept unless guidance does better."""
@@ -268,6 +287,8 @@ def _run(executor: LocalExecutor | RayExecutor, batch: list[Job], desc: str) -> 
 
 def prepare_networks(plan: Plan, executor: LocalExecutor | RayExecutor, nets: tuple[str, ...]) -> None:
     """Demonstrations, profiles and the trained networks / GMM-GMR fits `nets` of every task."""
+    from manidp.bench.checks import check_built, check_demos
+
     cfg = plan.cfg
     demo_workers = max(1, getattr(executor, "workers", 1) // len(cfg.tasks))
     batch = [
@@ -281,6 +302,8 @@ def prepare_networks(plan: Plan, executor: LocalExecutor | RayExecutor, nets: tu
         if check_stage(plan.demos_dir(t), "demos", plan.demos_settings(t)) is None
     ]
     _run(executor, batch, "demonstrations")
+    for t in cfg.tasks:  # the demonstrations as recorded now: what was built from others is refused
+        check_built(plan, t, nets, check_demos(plan, t))
     batch = []
     for t in cfg.tasks:
         demos = str(plan.demos_dir(t))
@@ -373,14 +396,17 @@ def run_bench(
     cfg: BenchConfig, out: str | Path, executor: LocalExecutor | RayExecutor | None = None
 ) -> dict[str, Any]:
     """Run (or resume) the benchmark into `out`; the results (also OUT/results.json and .csv)."""
+    from manidp.bench.checks import check_run
+    from manidp.bench.earlier import finished_evaluations, reported_config
     from manidp.bench.results import build_results, write_results
 
     cfg.check()
     out = prepare_output_dir(out)
     plan = Plan(cfg, out)
-    write_json_atomic(out / CONFIG_FILE, cfg.to_dict())
-    executor = executor or make_executor(cfg.workers, cfg.ray, cfg.threads)
     nets = (*cfg.learned, *(("gmr",) if "gmr" in cfg.methods else ()))
+    check_run(plan, nets)  # before any work: other settings, or inputs that changed, are refused
+    reported = reported_config(cfg, out / CONFIG_FILE)  # with an earlier run's methods
+    executor = executor or make_executor(cfg.workers, cfg.ray, cfg.threads)
     prepare_networks(plan, executor, nets)
 
     # DP / ACT / GMM-GMR on the test seeds, beside ManiDP's validation episodes
@@ -420,6 +446,12 @@ def run_bench(
             scale = tuned[t]["result"]["chosen"] if m == "manidp" else None
             _, deps = plan.policy(t, m, scale)
             evals[t][m] = merge_chunks(plan, plan.eval_dir(t, m), t, deps, cfg.test_seed, cfg.trials, m)
-    results = build_results(plan, evals, tuned)
+    earlier = [m for m in reported.methods if m not in cfg.methods]
+    found = finished_evaluations(plan, earlier, evals, tuned)
+    reported = reported.with_changes(
+        methods=tuple(m for m in reported.methods if m in (*cfg.methods, *found))
+    )
+    results = build_results(Plan(reported, out), evals, tuned)
+    write_json_atomic(out / CONFIG_FILE, reported.to_dict())
     write_results(results, out)
     return results

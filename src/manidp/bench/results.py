@@ -23,12 +23,12 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from pathlib import Path
 from typing import Any
 
+from manidp.errors import FileFormatError
 from manidp.eval.stats import mcnemar_exact, wilson_interval
-from manidp.utils.io import write_json_atomic, write_text_atomic
+from manidp.utils.io import read_json, write_json_atomic, write_text_atomic
 
 RUNTIME_KEYS = ("workers", "threads", "ray")
 CSV_FIELDS = (
@@ -46,8 +46,11 @@ def _table1(plan: Any, task: str) -> dict[str, Any]:
     path = plan.task_dir(task) / "table1.json"  # computed once: its timings would differ on a rerun
     settings = plan.profile_settings(task)
     if path.exists():
-        stored = json.loads(path.read_text())
-        if stored.get("settings") == settings:
+        try:
+            stored = read_json(path, "Table I")
+        except FileFormatError:
+            stored = None  # a damaged file (e.g. truncated) is computed again and replaced
+        if isinstance(stored, dict) and stored.get("settings") == settings and "table1" in stored:
             return stored["table1"]
     table = table1_for_task(
         plan.demos_dir(task), plan.cfg.kind(task), plan.cfg.profile_components, select=plan.cfg.profile_select
@@ -72,7 +75,9 @@ where the task pushes (its minimum and mean) and the paper's normalised TCI, fro
 def _task_columns(eval_dir: Path) -> dict[str, float | None]:
     """TASK_COLUMNS of an evaluation's summary.json (None where it has none: older evaluations)."""
     path = Path(eval_dir) / "summary.json"
-    summary = json.loads(path.read_text()) if path.exists() else {}
+    summary = read_json(path, "evaluation summary") if path.exists() else {}
+    if not isinstance(summary, dict):
+        raise FileFormatError(f"{path} is not an evaluation summary (a JSON object expected)")
     return {k: summary.get(k) for k in TASK_COLUMNS}
 
 
