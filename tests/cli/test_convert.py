@@ -107,14 +107,14 @@ def test_ragged_lerobot_rows_are_refused_by_convert_and_train(tmp_path, capsys):
     root = ragged_dataset(tmp_path)
     rc, _, err = run(["convert", "--data", root, "--to", "hdf5", "--out", tmp_path / "out"], capsys)
     line = one_error_line(rc, err)
-    assert "column 'observation.state' of episode 0: row 1 has 13 values, row 0 has 15" in line
+    assert "column 'observation.state' of episode 0: row 0 has 15 values, info.json declares 14" in line
     assert not (tmp_path / "out").exists()
     rc, _, err = run(
         ["train", "--data", root, "--out", tmp_path / "run", "--steps", "1", "--robot", "aloha"], capsys
     )
-    assert "row 1 has 13 values" in one_error_line(rc, err)
+    assert "row 0 has 15 values" in one_error_line(rc, err)
     rc, _, err = run(["train", "--policy", "gmr", "--data", root, "--out", tmp_path / "gmr"], capsys)
-    assert "row 1 has 13 values" in one_error_line(rc, err)
+    assert "row 0 has 15 values" in one_error_line(rc, err)
 
 
 @pytest.mark.parametrize("width", [13, 1])

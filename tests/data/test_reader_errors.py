@@ -51,10 +51,15 @@ def test_ragged_state_rows_are_refused_naming_column_episode_and_row(tmp_path):
     rows[1] = rows[1][:13]  # 13 values: the total is still a multiple of 14
     replace_column(root, "observation.state", rows, pa.list_(pa.float64()))
     with pytest.raises(
-        FileFormatError, match=r"'observation.state' of episode 0: row 1 has 13 values"
+        FileFormatError, match=r"'observation.state' of episode 0: row 0 has 15 values, info"
     ) as err:
         read_lerobot(root)
-    assert "file-000.parquet" in str(err.value)
+    assert "file-000.parquet" in str(err.value) and "declares 14" in str(err.value)
+    features = json.loads((root / "meta" / "info.json").read_text())["features"]
+    features["observation.state"].pop("shape")
+    edit_info(root, lambda info: info | {"features": features})
+    with pytest.raises(FileFormatError, match=r"episode 0: row 1 has 13 values, row 0 has 15; every row"):
+        read_lerobot(root)  # no width declared: the rows are compared with the first
 
 
 def test_ragged_rows_of_a_later_episode_name_it(tmp_path):
@@ -63,7 +68,9 @@ def test_ragged_rows_of_a_later_episode_name_it(tmp_path):
     rows[8] = rows[8][:13]  # episode 1, its row 2
     rows[9] = [*rows[9], 1.0]
     replace_column(root, "action", rows, pa.list_(pa.float64()))
-    with pytest.raises(FileFormatError, match=r"'action' of episode 1: row 2 has 13 values, row 0 has 14"):
+    with pytest.raises(
+        FileFormatError, match=r"'action' of episode 1: row 2 has 13 values, info.json declares 14"
+    ):
         read_lerobot(root)
 
 

@@ -175,7 +175,9 @@ def read_lerobot(
         rows = _episode_rows(table(path), ep, m, path)
         source = f"{root}#episode{ep}"
         arrays = {
-            name: _column(rows, key, path, ep) for name, key in OPTIONAL.items() if key in rows.column_names
+            name: _column(rows, key, path, ep, _width(features, key))
+            for name, key in OPTIONAL.items()
+            if key in rows.column_names
         }
         if "bme" in arrays:
             if arrays["bme"].shape[1] != 9:
@@ -195,8 +197,8 @@ def read_lerobot(
         attrs = {"lerobot_episode_index": ep, "task": tasks.get(task_index, "")}
         out.append(
             RecordedEpisode(
-                qpos=_column(rows, state_key, path, ep),
-                action=_column(rows, action_key, path, ep),
+                qpos=_column(rows, state_key, path, ep, _width(features, state_key)),
+                action=_column(rows, action_key, path, ep, _width(features, action_key)),
                 fps=fps,
                 source=source,
                 images=images,
@@ -280,9 +282,10 @@ def _episode_rows(table, ep: int, m: dict[str, Any], path: Path):
     return table
 
 
-def _column(table, key: str, path: Path, ep: int) -> np.ndarray:
+def _column(table, key: str, path: Path, ep: int, declared: int | None = None) -> np.ndarray:
     """A numeric column of one episode's rows as (rows, width) float64. Every row must hold the
-    same number of numbers: rows of other lengths are refused (naming the first), never reshaped."""
+    same number of numbers: rows of other lengths are refused, never reshaped; the first row named
+    is the first that differs from the width info.json `declared` (when it does), else from row 0."""
     import pyarrow as pa
     import pyarrow.compute as pc
 
@@ -304,13 +307,26 @@ def _column(table, key: str, path: Path, ep: int) -> np.ndarray:
         return col.to_numpy(zero_copy_only=False).astype(np.float64)[:, None]
     lengths = pc.list_value_length(col).to_numpy(zero_copy_only=False)
     if len(lengths) and (lengths != lengths[0]).any():
-        row = int(np.flatnonzero(lengths != lengths[0])[0])
+        if declared is not None and (lengths != declared).any():
+            row = int(np.flatnonzero(lengths != declared)[0])
+            than = f"info.json declares {declared}"
+        else:
+            row = int(np.flatnonzero(lengths != lengths[0])[0])
+            than = f"row 0 has {lengths[0]}"
         raise FileFormatError(
-            f"{where}: row {row} has {lengths[row]} values, row 0 has {lengths[0]}; every row must hold the "
-            "same number of values"
+            f"{where}: row {row} has {lengths[row]} values, {than}; every row must hold the same number "
+            "of values"
         )
     flat = col.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
     return flat.reshape(len(col), -1)
+
+
+def _width(features: dict[str, Any], key: str) -> int | None:
+    """The values per row a feature declares (its shape [n]), or None when it declares no such."""
+    shape = (features.get(key) or {}).get("shape")
+    if isinstance(shape, list) and len(shape) == 1 and isinstance(shape[0], int) and shape[0] > 0:
+        return shape[0]
+    return None
 
 
 def _image_column(table, key: str, path: Path) -> np.ndarray:
