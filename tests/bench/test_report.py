@@ -8,6 +8,7 @@ import torch
 from manidp.bench.report import write_report
 from manidp.bench.report_figures import first_video
 from manidp.bench.report_tables import msr_cell
+from manidp.bench.results import results_csv
 from manidp.data.synthetic_bme import SyntheticBMEConfig, synthesize_bme_demos
 from manidp.errors import InvalidInputError
 from manidp.eval.stats import wilson_interval
@@ -129,8 +130,10 @@ def test_write_report_writes_a_self_contained_report(tmp_path, results):
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert [(r["task"], r["method"]) for r in rows] == [
         ("box_lifting", "dp"), ("box_lifting", "manidp"), ("towel_hanging", "dp"), ("towel_hanging", "gmr"),
-        ("towel_hanging", "manidp"),
+        ("towel_hanging", "manidp"), ("overall", "dp"), ("overall", "manidp"),
     ]  # fmt: skip
+    assert (out / "results.csv").read_text() == results_csv(results)  # one writer: the bench's
+    assert rows[0]["policy_dir"] == "p" and rows[0]["tci_std"] == "0.05"
 
 
 def test_report_tables_intervals_and_not_run(tmp_path, results):

@@ -19,8 +19,6 @@ shown as "not run"; nothing is filled in.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import os
 from pathlib import Path
@@ -40,14 +38,10 @@ from manidp.bench.report_tables import (
     table2,
     task_name,
 )
+from manidp.bench.results import results_csv
 from manidp.errors import InvalidInputError
 from manidp.utils.io import prepare_output_dir, write_text_atomic
 from manidp.viz.final_bme import plot_final_vs_desired
-
-CSV_FIELDS = (
-    "task", "kind", "method", "successes", "trials", "msr", "ci95_low", "ci95_high", "tci_mean", "tci_std",
-    "train_seconds", "eval_seconds", "policy_dir", "eval_dir",
-)  # fmt: skip
 
 
 def _check(results: Any) -> dict[str, Any]:
@@ -80,37 +74,6 @@ def _check(results: Any) -> dict[str, Any]:
                     f"{e.get('successes')}/{e.get('trials')}"
                 )
     return results
-
-
-def csv_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
-    """One row per task x method that was run."""
-    rows = []
-    for task in ordered_tasks(results["tasks"]):
-        entry = results["tasks"][task] or {}
-        for m in METHODS:
-            e = (entry.get("methods") or {}).get(m)
-            if not e:
-                continue
-            ci = e.get("ci95") or [None, None]
-            rows.append(
-                {k: e.get(k) for k in CSV_FIELDS}
-                | {
-                    "task": task,
-                    "kind": entry.get("kind"),
-                    "method": m,
-                    "ci95_low": ci[0],
-                    "ci95_high": ci[1],
-                }
-            )
-    return rows
-
-
-def _csv_text(rows: list[dict[str, Any]]) -> str:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(CSV_FIELDS))
-    writer.writeheader()
-    writer.writerows(rows)
-    return buf.getvalue()
 
 
 def _config_lines(config: dict[str, Any] | None) -> list[str]:
@@ -236,5 +199,5 @@ def write_report(results: dict[str, Any], out: str | Path) -> dict[str, Path]:
     written["report_md"] = write_text_atomic(out / "report.md", doc.markdown())
     written["report_html"] = write_text_atomic(out / "report.html", doc.html())
     if not (out / "results.csv").exists():
-        written["results_csv"] = write_text_atomic(out / "results.csv", _csv_text(csv_rows(results)))
+        written["results_csv"] = write_text_atomic(out / "results.csv", results_csv(results))
     return written

@@ -34,7 +34,7 @@ RUNTIME_KEYS = ("workers", "threads", "ray")
 CSV_FIELDS = (
     "task", "kind", "method", "successes", "trials", "msr", "ci95_low", "ci95_high", "tci_mean", "tci_std",
     "bme_distance_mean", "capacity_margin_min_mean", "tci_normalized_mean", "chosen_scale", "train_seconds",
-    "eval_seconds",
+    "eval_seconds", "policy_dir", "eval_dir",
 )  # fmt: skip
 
 
@@ -152,47 +152,38 @@ def build_results(plan: Any, evals: dict[str, dict[str, dict]], tuned: dict[str,
 
 
 def results_csv(results: dict[str, Any]) -> str:
-    """One row per task and method (and the overall rows, task "overall")."""
+    """results.csv, the one writer of it (the bench's and the report's): one row per task and
+    method that was run (tasks in Table II's order, methods in METHODS order), then the overall
+    rows (task "overall"). Missing values are empty cells, never filled in."""
+    from manidp.bench.report_tables import METHODS, ordered_tasks
+
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
     writer.writeheader()
-    for t, entry in results["tasks"].items():
-        for m, r in entry["methods"].items():
-            writer.writerow(
-                {
-                    "task": t,
-                    "kind": entry["kind"],
-                    "method": m,
-                    **_rate_cells(r),
-                    "tci_std": r["tci_std"],
-                    "bme_distance_mean": r["bme_distance_mean"],
-                    "capacity_margin_min_mean": r.get("capacity_margin_min_mean"),
-                    "tci_normalized_mean": r.get("tci_normalized_mean"),
-                    "chosen_scale": r.get("scale"),
-                    "train_seconds": r["train_seconds"],
-                    "eval_seconds": r["eval_seconds"],
-                }
-            )
-    for m, r in results["overall"].items():
-        writer.writerow(
-            {
-                "task": "overall",
-                "method": m,
-                **_rate_cells(r),
-            }
-        )
+    tasks = results.get("tasks") or {}
+    for t in ordered_tasks(tasks):
+        entry = tasks[t] or {}
+        methods = entry.get("methods") or {}
+        for m in (m for m in METHODS if methods.get(m)):
+            r = methods[m]
+            row = {k: r.get(k) for k in CSV_FIELDS if k in r}
+            row |= {"task": t, "kind": entry.get("kind"), "method": m, "chosen_scale": r.get("scale")}
+            writer.writerow(row | _rate_cells(r))
+    for m, r in (results.get("overall") or {}).items():
+        writer.writerow({"task": "overall", "method": m, **_rate_cells(r)})
     return buf.getvalue()
 
 
 def _rate_cells(r: dict[str, Any]) -> dict[str, Any]:
     """The CSV cells a task row and an overall row share: MSR, its interval and the mean TCI."""
+    ci = r.get("ci95") or [None, None]
     return {
-        "successes": r["successes"],
-        "trials": r["trials"],
-        "msr": r["msr"],
-        "ci95_low": r["ci95"][0],
-        "ci95_high": r["ci95"][1],
-        "tci_mean": r["tci_mean"],
+        "successes": r.get("successes"),
+        "trials": r.get("trials"),
+        "msr": r.get("msr"),
+        "ci95_low": ci[0],
+        "ci95_high": ci[1],
+        "tci_mean": r.get("tci_mean"),
     }
 
 
