@@ -136,3 +136,20 @@ def test_info_json_that_is_a_list_gives_one_line(tmp_path, capsys):
     (root / "meta" / "info.json").write_text(json.dumps([]))
     rc, _, err = run(["convert", "--data", root, "--to", "hdf5", "--out", tmp_path / "out"], capsys)
     assert "info.json must hold a JSON object" in one_error_line(rc, err)
+
+
+def test_hdf5_action_widths_that_differ_and_a_text_fps_give_one_line(tmp_path, capsys):
+    import h5py
+
+    src = episodes_folder(tmp_path / "eps", 2)
+    q = np.zeros((8, 14))
+    write_episode(src / "episode_0001.hdf5", q, action=np.zeros((8, 15)))
+    rc, _, err = run(["convert", "--data", src, "--to", "lerobot", "--out", tmp_path / "ds"], capsys)
+    line = one_error_line(rc, err)
+    assert "episode_0001.hdf5: /action has 15 values per step, expected 14" in line
+    write_episode(src / "episode_0001.hdf5", q, action=q)
+    with h5py.File(src / "episode_0001.hdf5", "r+") as f:
+        f.attrs["fps"] = "fast"
+    rc, _, err = run(["convert", "--data", src, "--to", "lerobot", "--out", tmp_path / "ds"], capsys)
+    assert "episode_0001.hdf5: the attribute 'fps' must be a positive number" in one_error_line(rc, err)
+    assert not (tmp_path / "ds").exists()

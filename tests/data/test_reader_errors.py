@@ -13,7 +13,6 @@ import pytest
 from manidp.data.dataset import load_episode
 from manidp.data.episodes import read_qpos, write_episode
 from manidp.data.formats import hdf5_at_policy_rate, load_recorded, load_training_episodes
-from manidp.data.layout import layout_width
 from manidp.data.lerobot import read_lerobot, write_lerobot_v3
 from manidp.data.recorded import RecordedEpisode
 from manidp.errors import FileFormatError, InvalidInputError
@@ -130,6 +129,8 @@ def test_an_action_of_13_values_is_refused_in_both_formats(tmp_path):
     write_episode(tmp_path / "e" / "episode_0000.hdf5", qpos, action=action[:, :13])
     with pytest.raises(FileFormatError, match=r"/action has 13 values per step, expected 14"):
         load_recorded(tmp_path / "e")
+    from manidp.data.layout import layout_width
+
     assert layout_width() == layout_width("aloha") == layout_width("nova2_xtrainer") == 14
     with pytest.raises(InvalidInputError, match="robot must be one of"):
         layout_width("r2d2")
