@@ -64,25 +64,28 @@ def check_demos(plan: Any, task: str) -> str | None:
     if listed is None:  # a record of an earlier version: only the count is known
         if len(now["files"]) == int(result.get("episodes", -1)):
             return now["fingerprint"]
-        listed = [f"{result.get('episodes')} files"]
+        detail = "the count differs"
     elif now["fingerprint"] == result.get("fingerprint"):
         return now["fingerprint"]
-    missing = sorted(set(listed) - set(now["files"])) if result.get("files") is not None else []
-    added = sorted(set(now["files"]) - set(listed)) if result.get("files") is not None else []
-    detail = "; ".join(
-        part
-        for part in (
-            f"missing {', '.join(missing[:3])}{' ...' if len(missing) > 3 else ''}" if missing else "",
-            f"not recorded {', '.join(added[:3])}{' ...' if len(added) > 3 else ''}" if added else "",
-            "" if missing or added else "files changed since they were recorded",
-        )
-        if part
-    )
+    else:
+        missing = sorted(set(listed) - set(now["files"]))
+        added = sorted(set(now["files"]) - set(listed))
+        parts = [
+            f"{what} {_some(names)}"
+            for what, names in (("missing", missing), ("not recorded", added))
+            if names
+        ]
+        detail = "; ".join(parts) or "files changed since they were recorded"
     raise ResumeError(
         f"{folder}: its stage record lists {result.get('episodes')} demonstrations, the folder holds "
         f"{len(now['files'])} ({detail}); restore them, or delete {folder} and the stages after it to "
         "record them anew"
     )
+
+
+def _some(names: list[str]) -> str:
+    """The first three names, then '...'."""
+    return ", ".join(names[:3]) + (" ..." if len(names) > 3 else "")
 
 
 def check_built(plan: Any, task: str, nets: tuple[str, ...], demos: str | None) -> None:
