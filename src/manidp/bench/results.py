@@ -23,18 +23,18 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from pathlib import Path
 from typing import Any
 
+from manidp.errors import FileFormatError
 from manidp.eval.stats import mcnemar_exact, wilson_interval
-from manidp.utils.io import write_json_atomic, write_text_atomic
+from manidp.utils.io import read_json, write_json_atomic, write_text_atomic
 
 RUNTIME_KEYS = ("workers", "threads", "ray")
 CSV_FIELDS = (
     "task", "kind", "method", "successes", "trials", "msr", "ci95_low", "ci95_high", "tci_mean", "tci_std",
     "bme_distance_mean", "capacity_margin_min_mean", "tci_normalized_mean", "chosen_scale", "train_seconds",
-    "eval_seconds",
+    "eval_seconds", "policy_dir", "eval_dir",
 )  # fmt: skip
 
 
@@ -46,8 +46,11 @@ def _table1(plan: Any, task: str) -> dict[str, Any]:
     path = plan.task_dir(task) / "table1.json"  # computed once: its timings would differ on a rerun
     settings = plan.profile_settings(task)
     if path.exists():
-        stored = json.loads(path.read_text())
-        if stored.get("settings") == settings:
+        try:
+            stored = read_json(path, "Table I")
+        except FileFormatError:
+            stored = None  # a damaged file (e.g. truncated) is computed again and replaced
+        if isinstance(stored, dict) and stored.get("settings") == settings and "table1" in stored:
             return stored["table1"]
     table = table1_for_task(
         plan.demos_dir(task), plan.cfg.kind(task), plan.cfg.profile_components, select=plan.cfg.profile_select
@@ -72,7 +75,9 @@ where the task pushes (its minimum and mean) and the paper's normalised TCI, fro
 def _task_columns(eval_dir: Path) -> dict[str, float | None]:
     """TASK_COLUMNS of an evaluation's summary.json (None where it has none: older evaluations)."""
     path = Path(eval_dir) / "summary.json"
-    summary = json.loads(path.read_text()) if path.exists() else {}
+    summary = read_json(path, "evaluation summary") if path.exists() else {}
+    if not isinstance(summary, dict):
+        raise FileFormatError(f"{path} is not an evaluation summary (a JSON object expected)")
     return {k: summary.get(k) for k in TASK_COLUMNS}
 
 
@@ -147,47 +152,38 @@ def build_results(plan: Any, evals: dict[str, dict[str, dict]], tuned: dict[str,
 
 
 def results_csv(results: dict[str, Any]) -> str:
-    """One row per task and method (and the overall rows, task "overall")."""
+    """results.csv, the one writer of it (the bench's and the report's): one row per task and
+    method that was run (tasks in Table II's order, methods in METHODS order), then the overall
+    rows (task "overall"). Missing values are empty cells, never filled in."""
+    from manidp.bench.report_tables import METHODS, ordered_tasks
+
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
     writer.writeheader()
-    for t, entry in results["tasks"].items():
-        for m, r in entry["methods"].items():
-            writer.writerow(
-                {
-                    "task": t,
-                    "kind": entry["kind"],
-                    "method": m,
-                    **_rate_cells(r),
-                    "tci_std": r["tci_std"],
-                    "bme_distance_mean": r["bme_distance_mean"],
-                    "capacity_margin_min_mean": r.get("capacity_margin_min_mean"),
-                    "tci_normalized_mean": r.get("tci_normalized_mean"),
-                    "chosen_scale": r.get("scale"),
-                    "train_seconds": r["train_seconds"],
-                    "eval_seconds": r["eval_seconds"],
-                }
-            )
-    for m, r in results["overall"].items():
-        writer.writerow(
-            {
-                "task": "overall",
-                "method": m,
-                **_rate_cells(r),
-            }
-        )
+    tasks = results.get("tasks") or {}
+    for t in ordered_tasks(tasks):
+        entry = tasks[t] or {}
+        methods = entry.get("methods") or {}
+        for m in (m for m in METHODS if methods.get(m)):
+            r = methods[m]
+            row = {k: r.get(k) for k in CSV_FIELDS if k in r}
+            row |= {"task": t, "kind": entry.get("kind"), "method": m, "chosen_scale": r.get("scale")}
+            writer.writerow(row | _rate_cells(r))
+    for m, r in (results.get("overall") or {}).items():
+        writer.writerow({"task": "overall", "method": m, **_rate_cells(r)})
     return buf.getvalue()
 
 
 def _rate_cells(r: dict[str, Any]) -> dict[str, Any]:
     """The CSV cells a task row and an overall row share: MSR, its interval and the mean TCI."""
+    ci = r.get("ci95") or [None, None]
     return {
-        "successes": r["successes"],
-        "trials": r["trials"],
-        "msr": r["msr"],
-        "ci95_low": r["ci95"][0],
-        "ci95_high": r["ci95"][1],
-        "tci_mean": r["tci_mean"],
+        "successes": r.get("successes"),
+        "trials": r.get("trials"),
+        "msr": r.get("msr"),
+        "ci95_low": ci[0],
+        "ci95_high": ci[1],
+        "tci_mean": r.get("tci_mean"),
     }
 
 
