@@ -7,6 +7,7 @@ are implemented next to the kinematics, in `manidp.robot.ellipsoids`, and re-exp
 
 from manidp.manipulability.cost import manipulability_cost, manipulability_cost_and_grad
 from manidp.manipulability.metrics import mra
+from manidp.manipulability.objective import OBJECTIVES, objective_ellipsoid, objective_weights
 from manidp.manipulability.tci import capacity_margin, capacity_tci, tci, transmission_ratios
 from manidp.robot.ellipsoids import (
     bam,
@@ -19,6 +20,7 @@ from manidp.robot.ellipsoids import (
 )
 
 __all__ = [
+    "OBJECTIVES",
     "bam",
     "brm",
     "capacity_margin",
@@ -28,6 +30,8 @@ __all__ = [
     "manipulability_cost",
     "manipulability_cost_and_grad",
     "mra",
+    "objective_ellipsoid",
+    "objective_weights",
     "relative_jacobian",
     "tci",
     "translational_bam",
