@@ -26,39 +26,51 @@ def _with_torque(arm, torque):
     return replace(arm, limits=replace(arm.limits, torque=torque))
 
 
+def _tau_bar(arm):
+    return float(torch.exp(torch.log(arm.limits.torque).mean()))
+
+
 def test_the_robot_own_torque_limits_are_used(arm):
     assert objective_weights(arm, "bme") is None
-    assert objective_weights(arm, "torque_bme") == "inverse_torque_limits"
-    assert torch.equal(arm.limits.torque, torch.tensor([TORQUE_LIMITS, TORQUE_LIMITS], dtype=torch.float64))
+    torque = torch.tensor([TORQUE_LIMITS, TORQUE_LIMITS], dtype=torch.float64)
+    assert torch.equal(arm.limits.torque, torque)
+    assert torch.allclose(
+        objective_weights(arm, "torque_bme"), _tau_bar(arm) / torque.reshape(-1), rtol=1e-15
+    )
     q = _q(arm)
     jl, jr = arm.jacobians(q)
     t_inv = 1.0 / arm.limits.torque  # (2, 6)
     expected = 0.25 * sum(
         (j[..., :3, :] * ti) @ (j[..., :3, :] * ti).mT for j, ti in ((jl, t_inv[0]), (jr, t_inv[1]))
     )
-    assert torch.allclose(objective_ellipsoid(arm, q, "bam", "torque_bme"), expected, rtol=1e-12, atol=0)
+    got = objective_ellipsoid(arm, q, "bam", "torque_bme")
+    assert torch.allclose(got, _tau_bar(arm) ** 2 * expected, rtol=1e-12, atol=0)
 
 
 @pytest.mark.parametrize("kind", ["bam", "brm"])
-def test_unit_torque_limits_give_the_plain_objective(arm, kind):
+@pytest.mark.parametrize("c", [1.0, 7.0])
+def test_equal_torque_limits_give_the_plain_objective(arm, kind, c):
     q = _q(arm)
-    unit = _with_torque(arm, torch.ones(2, 6, dtype=torch.float64))
+    uniform = _with_torque(arm, torch.full((2, 6), c, dtype=torch.float64))
     assert torch.equal(
-        objective_ellipsoid(unit, q, kind, "torque_bme"), objective_ellipsoid(arm, q, kind, "bme")
+        objective_ellipsoid(uniform, q, kind, "torque_bme"), objective_ellipsoid(arm, q, kind, "bme")
     )
 
 
 @pytest.mark.parametrize("kind", ["bam", "brm"])
-def test_equal_torque_limits_scale_the_ellipsoid_and_keep_the_distance(arm, kind):
-    """All limits c: B_T = B / c^2, and d^2 to a target scaled alike is d^2 of the plain pair."""
-    q, c = _q(arm), 7.0
-    uniform = _with_torque(arm, torch.full((2, 6), c, dtype=torch.float64))
-    plain = objective_ellipsoid(arm, q, kind, "bme")
-    scaled = objective_ellipsoid(uniform, q, kind, "torque_bme")
-    assert torch.allclose(scaled, plain / c**2, rtol=1e-12, atol=0)
-    target = objective_ellipsoid(arm, _q(arm, seed=1), kind, "bme")
+def test_the_normalisation_keeps_the_distance(arm, kind):
+    """B_T = tau_bar^2 J T^-2 J^T: d^2 between two of them is d^2 of the unnormalised pair."""
+    q, q2 = _q(arm), _q(arm, seed=1)
+    t_inv = torch.cat([1.0 / arm.limits.torque[0], 1.0 / arm.limits.torque[1]])
+    raw = arm.bam if kind == "bam" else arm.brm
+    a, b = raw(q, w=t_inv), raw(q2, w=t_inv)
+    assert float(a.abs().max()) < 1e-3  # N^-2 units: far below the plain ellipsoid's scale
     assert torch.allclose(
-        distance_sq(scaled, target / c**2), distance_sq(plain, target), rtol=1e-9, atol=1e-12
+        distance_sq(
+            objective_ellipsoid(arm, q, kind, "torque_bme"), objective_ellipsoid(arm, q2, kind, "torque_bme")
+        ),
+        distance_sq(a, b),
+        rtol=1e-9,
     )
 
 
@@ -71,7 +83,7 @@ def test_inverse_is_the_torque_bounded_force_ellipsoid(arm):
     for a, b in zip(m_t, m_f, strict=True):
         assert torch.allclose(torch.linalg.inv(a), b, rtol=1e-8, atol=0)
     b_t = objective_ellipsoid(arm, q, "bam", "torque_bme")
-    assert torch.allclose(b_t, 0.25 * (m_t[0] + m_t[1]), rtol=1e-12, atol=0)
+    assert torch.allclose(b_t, _tau_bar(arm) ** 2 * 0.25 * (m_t[0] + m_t[1]), rtol=1e-12, atol=0)
     target = objective_ellipsoid(arm, _q(arm, seed=2), "bam", "torque_bme")
     assert torch.allclose(
         distance_sq(b_t, target), distance_sq(torch.linalg.inv(b_t), torch.linalg.inv(target)), rtol=1e-8

@@ -3,21 +3,22 @@
 objective "bme": the paper's bimanual ellipsoid B(q) (translational BAM or BRM) with unit joint
     weights, B = J J^T-type (m^2 per rad^2 of joint motion).
 objective "torque_bme": the same ellipsoid with the joints weighted by their inverse torque limits,
-    T = diag(tau_max) (N m), i.e. for one arm
+    T = diag(tau_max) (N m), normalised by their geometric mean tau_bar (so that it keeps the plain
+    BME's scale and `COST_EPS` regularises both alike), i.e. for one arm
 
-        B_T(q) = J T^-2 J^T,        (BAM: (B_T,l + B_T,r) / 4; BRM: J_rel T^-2 J_rel^T)
+        B_T(q) = tau_bar^2 J T^-2 J^T,     (BAM: (B_T,l + B_T,r) / 4; BRM: J_rel (T/tau_bar)^-2 J_rel^T)
 
     the dynamic-manipulability form of the force ellipsoid (Yoshikawa, "Manipulability of robotic
     mechanisms", IJRR 4(2), 1985; Chiacchio, Chiaverini, Sciavicco & Siciliano, "Global task space
     manipulability ellipsoids for multiple-arm systems", IEEE T-RA 7(5), 1991): a static
     end-effector force f is reachable with joint torques tau = J^T f inside the limits'
-    ellipsoid ||T^-1 tau|| <= 1 exactly when f^T B_T f <= 1, so B_T^-1 = (J T^-2 J^T)^-1 is the
-    torque-bounded force ellipsoid and (u^T B_T u)^-1/2 the guaranteed force along a unit u (N),
-    as in `manidp.manipulability.tci.transmission_ratios`. Since the affine-invariant distance is
-    invariant to inversion, d^2(B_T, B_hat_T) = d^2(B_T^-1, B_hat_T^-1): guiding B_T towards a
-    profile of B_T is guiding the torque-bounded force ellipsoid towards the expert's. With all
-    limits equal to 1 it is the plain objective; with all equal to c it is the plain one divided by
-    c^2 (and d^2 to a target scaled alike is unchanged).
+    ellipsoid ||T^-1 tau|| <= 1 exactly when f^T J T^-2 J^T f <= 1, so (J T^-2 J^T)^-1 is the
+    torque-bounded force ellipsoid and tau_bar (u^T B_T u)^-1/2 the guaranteed force along a unit u
+    (N), as in `manidp.manipulability.tci.transmission_ratios`. The affine-invariant distance is
+    invariant to inversion and scaling, so d^2(B_T, B_hat_T) = d^2(B_T^-1, B_hat_T^-1): guiding
+    B_T towards a profile of B_T guides the torque-bounded force ellipsoid towards the expert's,
+    and tau_bar changes nothing but the regularisation's relative size. With all limits equal
+    (whatever their value) B_T is the plain B exactly.
 
 The torque limits are the robot's own (`DualArm.limits.torque`: for ALOHA the identified actuator
 limits the simulation uses, `manidp.robot.aloha.TORQUE_LIMITS`).
@@ -38,8 +39,8 @@ Objective = Literal["bme", "torque_bme"]
 OBJECTIVES: tuple[str, ...] = ("bme", "torque_bme")
 
 
-def objective_weights(arm: DualArm, objective: str) -> str | None:
-    """The `DualArm` joint weighting of `objective`: None (unit) or "inverse_torque_limits".
+def objective_weights(arm: DualArm, objective: str) -> torch.Tensor | None:
+    """The joint weighting of `objective`: None (unit) or (2n,) tau_bar / tau_max, left then right.
 
     Raises `InvalidInputError` for an unknown objective, or for "torque_bme" on a robot without
     (positive, finite) joint torque limits.
@@ -54,21 +55,24 @@ def objective_weights(arm: DualArm, objective: str) -> str | None:
             f"objective 'torque_bme' needs the robot's joint torque limits; robot {arm.name!r} has none "
             "(DualArm.limits.torque)"
         )
-    torque = torch.as_tensor(torque, dtype=torch.float64)
+    torque = torch.as_tensor(torque, dtype=torch.float64).reshape(-1)
     if not bool(torch.isfinite(torque).all()) or bool((torque <= 0).any()):
         raise InvalidInputError(
             f"objective 'torque_bme' needs positive finite torque limits; robot {arm.name!r} has "
             f"{torque.tolist()}"
         )
-    return "inverse_torque_limits"
+    tau_bar = torch.exp(torch.log(torque).mean())
+    if bool((torque == torque[0]).all()):
+        tau_bar = torque[0]  # equal limits: weights exactly 1
+    return tau_bar / torque
 
 
 def objective_ellipsoid(arm: DualArm, q: Any, kind: str = "bam", objective: str = "bme") -> torch.Tensor:
     """The ellipsoid the guidance compares, (..., 3, 3) float64, for q (..., 14) (or (..., 12)).
 
     kind "bam" or "brm" (translational block); objective as in the module docstring: "bme" is
-    `arm.bam(q)` / `arm.brm(q)` (m^2 per rad^2), "torque_bme" the same with weights T^-1 (1/N^2:
-    its inverse is the torque-bounded force ellipsoid, N^2).
+    `arm.bam(q)` / `arm.brm(q)`, "torque_bme" the same with weights tau_bar / tau_max (both m^2
+    per rad^2 of joint motion).
     """
     if kind not in ("bam", "brm"):
         raise InvalidInputError(f"kind must be 'bam' or 'brm', got {kind!r}")
