@@ -25,9 +25,9 @@ def load_policy(
 
     guidance: None keeps the folder's setting; "on" / "off" switch it (a ManiDP folder sampled
     with "off" is exactly DP). A DP folder with guidance "on" becomes ManiDP with `profile` (an
-    SPDGMM JSON; its metadata supplies robot and kind unless given). `guidance_changes` override
-    GuidanceConfig fields (scale, variant, clip, clip_value). A GMR folder takes no guidance; a
-    `profile` given with it is attached for the evaluation's BME metrics.
+    SPDGMM JSON; its metadata supplies robot, kind and objective unless given). `guidance_changes`
+    override GuidanceConfig fields (scale, variant, clip, clip_value, window, objective). A GMR
+    folder takes no guidance; a `profile` given with it is attached for the evaluation's BME metrics.
     """
     if guidance not in (None, "on", "off"):
         raise InvalidInputError(f"guidance must be 'on', 'off' or None, got {guidance!r}")
@@ -84,7 +84,11 @@ def load_policy(
     robot = robot or model.metadata.get("robot")
     if robot is None:
         raise InvalidInputError(f"the profile {profile} does not name its robot; pass robot= (e.g. 'aloha')")
-    changes = {"kind": model.metadata.get("kind", "bam"), **guidance_changes}
+    changes = {
+        "kind": model.metadata.get("kind", "bam"),
+        "objective": model.metadata.get("objective", "bme"),
+        **guidance_changes,
+    }
     try:
         guidance_config = GuidanceConfig(**changes)
         return ManiDPPolicy.from_diffusion(policy, model, robot, guidance_config)

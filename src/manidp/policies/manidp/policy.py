@@ -5,7 +5,9 @@ squared distance of the chunk's bimanual ellipsoids to the expert SPD-GMR profil
 denoising step. A ManiDP folder is a diffusion policy folder plus the profile and the guidance:
 
     config.json        type "manidp.manidp", the diffusion config and normalisers, the robot name,
-                       the representation (bam | brm) and the guidance settings
+                       the representation (bam | brm) and the guidance settings (GuidanceConfig:
+                       scale, variant, clip, clip_value, kind, dt, window, objective; a config saved
+                       before window / objective existed loads with the paper's defaults)
     model.safetensors  the diffusion weights (the same tensors as the DP it was made from)
     profile.json       the SPD-GMR profile of the expert BMEs over time in seconds (SPDGMM.save)
 
@@ -20,7 +22,7 @@ from typing import Any
 
 import torch
 
-from manidp.errors import FileFormatError
+from manidp.errors import FileFormatError, InvalidInputError
 from manidp.learning.spd_gmm import SPDGMM
 from manidp.policies.diffusion.config import DiffusionConfig
 from manidp.policies.diffusion.policy import DiffusionPolicy, read_policy_metadata
@@ -44,10 +46,22 @@ class ManiDPPolicy(DiffusionPolicy):
         guidance: GuidanceConfig,
         guidance_enabled: bool = True,
     ) -> None:
-        for key, ours in (("kind", guidance.kind), ("robot", robot)):
-            theirs = profile.metadata.get(key)
+        # a profile without "objective" in its metadata is of the plain BMEs (the paper's)
+        theirs_objective = profile.metadata.get("objective", "bme")
+        for key, ours, theirs in (
+            ("kind", guidance.kind, profile.metadata.get("kind")),
+            ("robot", robot, profile.metadata.get("robot")),
+            ("objective", guidance.objective, theirs_objective),
+        ):
             if theirs is not None and theirs != ours:
-                raise ValueError(f"the profile was fitted for {key} {theirs!r}, the guidance uses {ours!r}")
+                raise InvalidInputError(
+                    f"the profile was fitted for {key} {theirs!r}, the guidance uses {ours!r}"
+                    + (
+                        " (fit one with manidp.policies.manidp.fit_guidance_profile)"
+                        if key == "objective"
+                        else ""
+                    )
+                )
         super().__init__(config, normalizers)
         self.profile, self.robot, self.guidance_config = profile, robot, guidance
         self.guidance_enabled = guidance_enabled
@@ -70,7 +84,9 @@ class ManiDPPolicy(DiffusionPolicy):
         return out
 
     def with_guidance(self, enabled: bool | None = None, **changes: Any) -> ManiDPPolicy:
-        """The same weights and profile with other guidance settings (e.g. scale=0.5, variant="eps")."""
+        """The same weights and profile with other guidance settings (e.g. scale=0.5,
+        variant="tweedie", window=3): any `GuidanceConfig` field; the objective must match the
+        profile's."""
         out = ManiDPPolicy(
             self.config,
             self.normalizers,
@@ -119,11 +135,15 @@ class ManiDPPolicy(DiffusionPolicy):
         for key in ("robot", "guidance"):
             if key not in meta:
                 raise FileFormatError(f"{folder / 'config.json'} lacks {key!r} (a ManiDP folder has it)")
+        try:
+            guidance = GuidanceConfig.from_dict(meta["guidance"])
+        except InvalidInputError as err:
+            raise FileFormatError(f"{folder / 'config.json'} holds bad guidance settings: {err}") from err
         return cls._build(
             folder,
             meta,
             profile=SPDGMM.load(folder / PROFILE_FILE),
             robot=meta["robot"],
-            guidance=GuidanceConfig(**meta["guidance"]),
+            guidance=guidance,
             guidance_enabled=bool(meta.get("guidance_enabled", True)),
         )
