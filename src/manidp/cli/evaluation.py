@@ -25,7 +25,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from manidp.policies import load_policy
     from manidp.policies.safety import SafetyLimits
 
-    changes = {k: v for k, v in (("scale", args.scale), ("variant", args.variant)) if v is not None}
+    settings = (("scale", args.scale), ("variant", args.variant), ("window", args.window))
+    changes = {k: v for k, v in settings if v is not None}
     factory = partial(load_policy, args.policy, guidance=args.guidance, profile=args.profile, **changes)
     probe = factory()  # fail here, with the folder's own error, before any episode runs
     label = probe.name if not changes else f"{probe.name}-" + "-".join(f"{k}{v}" for k, v in changes.items())
@@ -88,7 +89,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--scale", type=nonnegative_float, default=None, help="guidance scale lambda >= 0 (default: as saved)"
     )
-    p.add_argument("--variant", choices=["mean", "eps"], default=None, help="guidance form (default: saved)")
+    p.add_argument(
+        "--variant",
+        choices=["mean", "eps", "tweedie"],
+        default=None,
+        help="guidance form: mean (the paper's), eps, tweedie (on x0_hat) (default: saved)",
+    )
+    p.add_argument(
+        "--window",
+        type=positive_int,
+        default=None,
+        help="guide only the last K denoising steps (default: as saved; the paper guides all)",
+    )
     p.add_argument(
         "--profile", type=Path, default=None, help="SPD-GMR profile JSON to guide a DP folder with"
     )
