@@ -82,7 +82,10 @@ class GuidanceConfig:
     "tweedie"; clip "value" | "norm" | None with clip_value (> 0); kind "bam" | "brm"; dt the
     control period (s); window None (all denoising steps) or k >= 1 (the last k); objective "bme"
     (the paper's) | "torque_bme". A saved config without window / objective loads with these
-    defaults (the paper's sampling)."""
+    defaults (the paper's sampling). The default scale was chosen for "mean"; lambda's per-step
+    weight in x_t differs by variant (over the 10 DDIM steps of the squared-cosine schedule: Sigma_t
+    sums to 2.17, 72 % of it in the first three steps; tweedie's sqrt(abar_prev) sums to 7.59,
+    rising from 0.29 to 1), so choose lambda per variant on validation seeds."""
 
     scale: float = 0.5
     variant: str = "mean"
