@@ -85,7 +85,11 @@ class GuidanceConfig:
     defaults (the paper's sampling). The default scale was chosen for "mean"; lambda's per-step
     weight in x_t differs by variant (over the 10 DDIM steps of the squared-cosine schedule: Sigma_t
     sums to 2.17, 72 % of it in the first three steps; tweedie's sqrt(abar_prev) sums to 7.59,
-    rising from 0.29 to 1), so choose lambda per variant on validation seeds."""
+    rising from 0.29 to 1), so choose lambda per variant on validation seeds. With an exact
+    Gaussian denoiser on synthetic demonstrations (benchmarks/guidance_push.py, 20 seeds) tweedie at
+    lambda 0.1 lowered G_B from 13.3 to 2.3 (mean at lambda 1: 5.2) and overshot at lambda 1 (25.7):
+    its useful lambda is about ten times smaller; mean with a window of the last 3 steps barely
+    guides (Sigma_t <= 0.024 there)."""
 
     scale: float = 0.5
     variant: str = "mean"
