@@ -27,7 +27,7 @@ from manidp.errors import ResumeError
 
 def check_run(plan: Any, nets: tuple[str, ...]) -> None:
     """Refuse (ResumeError) when any stage folder of `plan.out` does not fit this run."""
-    from manidp.bench.pipeline import scale_name
+    from manidp.bench.pipeline import cell_label, chosen_cell, tune_cells
 
     cfg = plan.cfg
     for t in cfg.tasks:
@@ -39,15 +39,13 @@ def check_run(plan: Any, nets: tuple[str, ...]) -> None:
                 _check_eval(plan, plan.eval_dir(t, m), t, deps, cfg.test_seed, cfg.trials, m, cfg.videos)
         if "manidp" not in cfg.methods:
             continue
-        for s in cfg.scales:
-            _, deps = plan.policy(t, "manidp", s)
-            label = f"val-{scale_name(s)}"
-            _check_eval(
-                plan, plan.tune_dir(t) / scale_name(s), t, deps, cfg.val_seed, cfg.val_trials, label, 0
-            )
+        for c in tune_cells(cfg):
+            _, deps = plan.policy(t, "manidp", c[1], c[0])
+            _check_eval(plan, plan.cell_dir(t, c), t, deps, cfg.val_seed, cfg.val_trials, cell_label(c), 0)
         tuned = check_stage(plan.tune_dir(t), "tuning", plan.tune_settings(t))
         if tuned is not None:
-            _, deps = plan.policy(t, "manidp", tuned["result"]["chosen"])
+            setting, scale = chosen_cell(tuned["result"])
+            _, deps = plan.policy(t, "manidp", scale, setting)
             folder = plan.eval_dir(t, "manidp")
             _check_eval(plan, folder, t, deps, cfg.test_seed, cfg.trials, "manidp", cfg.videos)
 
@@ -91,7 +89,9 @@ def _some(names: list[str]) -> str:
 def check_built(plan: Any, task: str, nets: tuple[str, ...], demos: str | None) -> None:
     """The task's finished profile, trainings and fits were made from the demonstrations with
     fingerprint `demos` (when known), and the trainings and fits still have their policy/."""
-    stages = [(plan.profile_dir(task), "profile", plan.profile_settings(task))]
+    stages = [
+        (plan.profile_dir(task, o), "profile", plan.profile_settings(task, o)) for o in plan.objectives()
+    ]
     stages += [
         (plan.train_dir(task, n), "gmr" if n == "gmr" else "train", plan.train_settings(task, n))
         for n in nets
@@ -111,9 +111,9 @@ def check_built(plan: Any, task: str, nets: tuple[str, ...], demos: str | None) 
                 f"{folder}/policy is missing, though its {stage} stage finished; delete {folder} "
                 "(and the evaluations after it) to redo it"
             )
-        if stage == "profile" and not plan.profile_path(task).is_file():
+        if stage == "profile" and not (Path(folder) / "profile.json").is_file():
             raise ResumeError(
-                f"{plan.profile_path(task)} is missing, though its profile stage finished; delete "
+                f"{Path(folder) / 'profile.json'} is missing, though its profile stage finished; delete "
                 f"{folder} to redo it"
             )
 

@@ -44,6 +44,51 @@ class TrainSettings:
             raise InvalidInputError(f"{name}.lr must be a finite number > 0, got {self.lr!r}")
 
 
+@dataclass(frozen=True)
+class GuidanceSetting:
+    """One further guidance variant in ManiDP's validation grid, beside the paper's (`scales` with
+    `guidance_variant`): `manidp.policies.guidance.GuidanceConfig`'s variant, step window and
+    objective, tried at each of its own `scales` (lambda > 0; lambda 0 is DP, always in the grid).
+    `name` names its folders (OUT/<task>/tune/<name>/scale_<l>/)."""
+
+    name: str
+    variant: str = "tweedie"
+    window: int | None = None
+    objective: str = "bme"
+    scales: tuple[float, ...] = (0.1,)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "scales", tuple(float(s) for s in self.scales))
+
+    def check(self) -> None:
+        from manidp.manipulability.objective import OBJECTIVES
+        from manidp.policies.guidance import VARIANTS
+
+        where = f"guidance_grid entry {self.name!r}"
+        if not (isinstance(self.name, str) and self.name.isidentifier() and self.name != "paper"):
+            raise InvalidInputError(f"{where}: name must be an identifier other than 'paper'")
+        if self.variant not in VARIANTS:
+            raise InvalidInputError(f"{where}: variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        if self.window is not None and (
+            isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1
+        ):
+            raise InvalidInputError(
+                f"{where}: window must be a positive integer or None, got {self.window!r}"
+            )
+        if self.objective not in OBJECTIVES:
+            raise InvalidInputError(
+                f"{where}: objective must be one of {list(OBJECTIVES)}, got {self.objective!r}"
+            )
+        if not self.scales or any(not math.isfinite(s) or s <= 0 for s in self.scales):
+            raise InvalidInputError(f"{where}: scales must be finite numbers > 0, got {list(self.scales)}")
+        if len(set(self.scales)) != len(self.scales):
+            raise InvalidInputError(f"{where}: scales must be distinct, got {list(self.scales)}")
+
+    def guidance(self) -> dict[str, Any]:
+        """The GuidanceConfig fields this setting changes (scale apart)."""
+        return {"variant": self.variant, "window": self.window, "objective": self.objective}
+
+
 @dataclass
 class BenchConfig:
     """The benchmark's settings. `workers` (parallel processes), `threads` (per job; default the
@@ -60,6 +105,7 @@ class BenchConfig:
     val_trials: int = 10
     scales: tuple[float, ...] = (0.0, 0.5, 1.0)
     guidance_variant: str = "mean"
+    guidance_grid: tuple[GuidanceSetting, ...] = ()
     profile_select: str = "best-tci:5"
     profile_components: int = 5
     profile_source: str | None = None  # "actions" / "qpos"; None: manidp.data.expert_profile's default
@@ -84,6 +130,9 @@ class BenchConfig:
         self.tasks = tuple(self.tasks)
         self.methods = tuple(self.methods)
         self.scales = tuple(float(s) for s in self.scales)
+        self.guidance_grid = tuple(
+            GuidanceSetting(**g) if isinstance(g, dict) else g for g in self.guidance_grid
+        )
         for name in ("dp", "act"):
             value = getattr(self, name)
             if isinstance(value, dict):
@@ -151,6 +200,13 @@ class BenchConfig:
                 f"test seeds {self.test_seed}..{test_end - 1} and validation seeds {self.val_seed}.."
                 f"{val_end - 1} overlap; settings must be chosen on seeds the results are not reported on"
             )
+        for g in self.guidance_grid:
+            if not isinstance(g, GuidanceSetting):
+                raise InvalidInputError(f"guidance_grid entries must be guidance settings, got {g!r}")
+            g.check()
+        names = [g.name for g in self.guidance_grid]
+        if len(set(names)) != len(names):
+            raise InvalidInputError(f"guidance_grid names must be distinct, got {names}")
         self.dp.check("dp")
         self.act.check("act")
 
@@ -170,6 +226,7 @@ class BenchConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["tasks"], d["methods"], d["scales"] = list(self.tasks), list(self.methods), list(self.scales)
+        d["guidance_grid"] = [{**asdict(g), "scales": list(g.scales)} for g in self.guidance_grid]
         return d
 
     @classmethod
@@ -185,15 +242,27 @@ class BenchConfig:
         return replace(self, **{k: v for k, v in changes.items() if v is not None})
 
 
+FULL_GUIDANCE_GRID = (
+    GuidanceSetting("tweedie_late", variant="tweedie", window=5, objective="bme", scales=(0.03, 0.1, 0.3)),
+    GuidanceSetting(
+        "torque_late", variant="tweedie", window=5, objective="torque_bme", scales=(0.03, 0.1, 0.3)
+    ),
+)
+"""The full preset's further guidance settings (beside the paper's at its `scales`)."""
+
+
 def preset(name: str, device: str = "cpu") -> BenchConfig:
     """The named preset.
 
     full: the paper's protocol: 100 mixed-posture demonstrations per task, all six tasks, the four
-    methods, 50 test trials (seeds 30000-30049), lambda chosen among 0, 0.25, 0.5, 1, 2 on 20
-    validation episodes each (seeds 40000-40019, the same seeds for every scale, so the choice is
-    paired); DP 8000 steps at batch 64, lr 3e-4, 300 warm-up steps and ACT 2000 steps at batch 64,
-    lr 3e-4, 100 warm-up steps (the issue-11 runs); GMM-GMR K = 5; the networks' `cpu` presets on
-    the CPU and their `paper` presets with device "cuda".
+    methods, 50 test trials (seeds 30000-30049); ManiDP's guidance chosen on 20 validation episodes
+    per cell (seeds 40000-40019, the same seeds for every cell, so the choice is paired) from
+    `FULL_GUIDANCE_GRID`: DP (lambda 0), the paper's guidance at lambda 0.25, 0.5, 1, and Tweedie
+    guidance on the last 5 of the 10 denoising steps, of the BME and of the torque-aware ellipsoid,
+    each at lambda 0.03, 0.1, 0.3 (its push per unit lambda is about ten times the paper's:
+    benchmarks/guidance_push.py); DP 8000 steps at batch 64, lr 3e-4, 300 warm-up steps and ACT
+    2000 steps at batch 64, lr 3e-4, 100 warm-up steps (the issue-11 runs); GMM-GMR K = 5; the
+    networks' `cpu` presets on the CPU and their `paper` presets with device "cuda".
 
     demo: box lifting only, DP / ManiDP / GMM-GMR, small enough to run on a 2-core CPU machine in
     about 20 minutes from nothing (see the README for the measured time and table).
@@ -209,7 +278,8 @@ def preset(name: str, device: str = "cpu") -> BenchConfig:
             n_demos=100,
             trials=50,
             val_trials=20,
-            scales=(0.0, 0.25, 0.5, 1.0, 2.0),
+            scales=(0.0, 0.25, 0.5, 1.0),
+            guidance_grid=FULL_GUIDANCE_GRID,
             dp=TrainSettings(steps=8000, batch_size=64, lr=3e-4, warmup_steps=300),
             act=TrainSettings(steps=2000, batch_size=64, lr=3e-4, warmup_steps=100),
             device=device,

@@ -41,20 +41,20 @@ def finished_evaluations(
 ) -> list[str]:
     """Add to `evals` (task -> method -> record) and `tuned` the finished test evaluations of
     `methods` (run earlier, not by this run); the methods found finished on every task."""
-    from manidp.bench.pipeline import merged_files_ok
+    from manidp.bench.pipeline import PAPER, chosen_cell, merged_files_ok
 
     cfg, found = plan.cfg, []
     for m in methods:
         records, tunings = {}, {}
         for t in cfg.tasks:
             try:
-                scale = None
+                setting, scale = PAPER, None
                 if m == "manidp":
                     tunings[t] = check_stage(plan.tune_dir(t), "tuning", plan.tune_settings(t))
                     if tunings[t] is None:
                         break
-                    scale = tunings[t]["result"]["chosen"]
-                _, deps = plan.policy(t, m, scale)
+                    setting, scale = chosen_cell(tunings[t]["result"])
+                _, deps = plan.policy(t, m, scale, setting)
                 settings = plan.eval_settings(t, deps, cfg.test_seed, cfg.trials, m)
                 record = check_stage(plan.eval_dir(t, m), "evaluation", settings)
             except ManidpError:

@@ -79,6 +79,7 @@ def profile_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[s
         n_components=settings["components"],
         source=settings.get("source"),
         shift=settings.get("shift"),
+        objective=settings.get("objective", "bme"),
     )
     model.save(Path(folder) / "profile.json")
     write_json_atomic(Path(folder) / "fit_summary.json", summary)
@@ -161,10 +162,10 @@ def gmr_job(folder: str, demos_dir: str, settings: dict[str, Any]) -> dict[str, 
 
 def policy_factory(spec: dict[str, Any]):
     """A picklable factory of the policy `spec` names: {"dir", "guidance" (None | "on" | "off"),
-    "profile" (a path or None), "scale" and "variant" (with guidance "on")}."""
+    "profile" (a path or None), "scale", "variant", "window" and "objective" (with guidance "on")}."""
     from manidp.policies.loading import load_policy
 
-    changes = {k: spec[k] for k in ("scale", "variant") if spec.get(k) is not None}
+    changes = {k: spec[k] for k in ("scale", "variant", "window", "objective") if spec.get(k) is not None}
     return partial(
         load_policy, spec["dir"], guidance=spec.get("guidance"), profile=spec.get("profile"), **changes
     )

@@ -7,8 +7,10 @@
     OUT/<task>/profile/                   profile.json, fit_summary.json (expert SPD-GMR profile)
     OUT/<task>/train/{dp,act}/            checkpoint/, policy/, metrics.jsonl
     OUT/<task>/train/gmr/                 policy/, fit_summary.json
+    OUT/<task>/profile_torque_bme/        the torque-aware objective's profile (when the grid has it)
     OUT/<task>/tune/scale_<l>/seeds_A-B/  ManiDP (DP at l = 0) on the validation seeds
-    OUT/<task>/tune/stage.json            validation successes per scale and the chosen lambda
+    OUT/<task>/tune/<name>/scale_<l>/     a further guidance setting of the grid (`guidance_grid`)
+    OUT/<task>/tune/stage.json            validation successes per cell and the chosen one
     OUT/<task>/eval/<method>/seeds_A-B/   one evaluation chunk (episodes.jsonl, summary.json)
     OUT/<task>/eval/<method>/             the chunks' records merged: episodes.jsonl, summary.json,
                                           summary.png; videos/ in the first chunk
@@ -41,9 +43,32 @@ from manidp.utils.io import prepare_output_dir, read_json, rewrite_lines, write_
 CONFIG_FILE = "bench_config.json"
 
 
+PAPER = "paper"
+"""The name of the paper's guidance (`BenchConfig.scales` with `guidance_variant`) in the grid."""
+
+Cell = tuple[str, float]
+"""One cell of ManiDP's validation grid: (guidance setting name, lambda)."""
+
+
 def scale_name(scale: float) -> str:
     """Folder name of a guidance scale: 0.5 -> 'scale_0.5'."""
     return f"scale_{scale:g}"
+
+
+def tune_cells(cfg: BenchConfig) -> list[Cell]:
+    """ManiDP's validation grid: the paper's guidance at `cfg.scales` (lambda 0 is DP), then each
+    setting of `cfg.guidance_grid` at its own scales."""
+    return [(PAPER, s) for s in cfg.scales] + [(g.name, s) for g in cfg.guidance_grid for s in g.scales]
+
+
+def cell_label(cell: Cell) -> str:
+    name, scale = cell
+    return f"val-{scale_name(scale)}" if name == PAPER else f"val-{name}-{scale_name(scale)}"
+
+
+def chosen_cell(tuning: dict[str, Any]) -> Cell:
+    """The (setting, lambda) a tuning record chose (records before the grid: the paper's)."""
+    return tuning.get("chosen_setting", PAPER), float(tuning["chosen"])
 
 
 class Plan:
@@ -60,11 +85,30 @@ class Plan:
     def demos_dir(self, task: str) -> Path:
         return self.task_dir(task) / "demos"
 
-    def profile_dir(self, task: str) -> Path:
-        return self.task_dir(task) / "profile"
+    def profile_dir(self, task: str, objective: str = "bme") -> Path:
+        return self.task_dir(task) / ("profile" if objective == "bme" else f"profile_{objective}")
 
-    def profile_path(self, task: str) -> Path:
-        return self.profile_dir(task) / "profile.json"
+    def profile_path(self, task: str, objective: str = "bme") -> Path:
+        return self.profile_dir(task, objective) / "profile.json"
+
+    def objectives(self) -> tuple[str, ...]:
+        """The profiles' objectives this run needs: the BME's, and the grid's others for ManiDP."""
+        extra = [g.objective for g in self.cfg.guidance_grid] if "manidp" in self.cfg.methods else []
+        return ("bme", *sorted({o for o in extra if o != "bme"}))
+
+    def setting(self, name: str):
+        """The `GuidanceSetting` of a grid name (None for the paper's)."""
+        if name == PAPER:
+            return None
+        for g in self.cfg.guidance_grid:
+            if g.name == name:
+                return g
+        raise InvalidInputError(f"no guidance setting {name!r} in this run's grid")
+
+    def cell_dir(self, task: str, cell: Cell) -> Path:
+        name, scale = cell
+        base = self.tune_dir(task) if name == PAPER else self.tune_dir(task) / name
+        return base / scale_name(scale)
 
     def train_dir(self, task: str, net: str) -> Path:
         return self.task_dir(task) / "train" / net
@@ -86,8 +130,10 @@ class Plan:
             "base_seed": 0,
         }
 
-    def profile_settings(self, task: str) -> dict[str, Any]:
+    def profile_settings(self, task: str, objective: str = "bme") -> dict[str, Any]:
+        extra = {} if objective == "bme" else {"objective": objective}  # the BME's record as before
         return {
+            **extra,
             "demos": self.demos_settings(task),
             "kind": self.cfg.kind(task),
             "robot": jobs.ROBOT,
@@ -117,12 +163,31 @@ class Plan:
             "kind": self.cfg.kind(task),
         }
 
-    def policy(self, task: str, method: str, scale: float | None = None) -> tuple[dict, dict]:
+    def policy(
+        self, task: str, method: str, scale: float | None = None, setting: str = PAPER
+    ) -> tuple[dict, dict]:
         """(spec for `jobs.policy_factory`, the settings it depends on) of a method; ManiDP at
-        `scale` (0 is DP itself)."""
+        `scale` (0 is DP itself) with the grid's guidance `setting` (the paper's by default)."""
         profile = str(self.profile_path(task))
         if method == "manidp" and scale == 0:
             method = "dp"
+        further = self.setting(setting) if method == "manidp" else None
+        if further is not None:
+            spec = {
+                "dir": str(self.train_dir(task, "dp") / "policy"),
+                "guidance": "on",
+                "profile": str(self.profile_path(task, further.objective)),
+                "scale": float(scale),
+                **further.guidance(),
+            }
+            deps = {
+                "train": self.train_settings(task, "dp"),
+                "profile": self.profile_settings(task, further.objective),
+                "scale": float(scale),
+                "setting": further.name,
+                **further.guidance(),
+            }
+            return spec, {"method": method, **deps}
         if method == "dp":
             spec = {"dir": str(self.train_dir(task, "dp") / "policy"), "guidance": None, "profile": profile}
             deps = {"train": self.train_settings(task, "dp"), "profile": self.profile_settings(task)}
@@ -166,6 +231,8 @@ class Plan:
             "profile": self.profile_settings(task),
             "scales": list(self.cfg.scales),
             "variant": self.cfg.guidance_variant,
+            # only with a grid, so that the records made before it stay valid
+            **({"grid": self.cfg.to_dict()["guidance_grid"]} if self.cfg.guidance_grid else {}),
             "val_seed": self.cfg.val_seed,
             "val_trials": self.cfg.val_trials,
             "sampling_seed": self.cfg.sampling_seed,
@@ -279,6 +346,15 @@ def choose_scale(scales: list[float], successes: list[int]) -> float:
     return min(s for s, k in zip(scales, successes, strict=True) if k == best)
 
 
+def choose_cell(cells: list[Cell], successes: list[int]) -> Cell:
+    """The cell with the most validation successes; ties go to DP (lambda 0), then to the paper's
+    guidance, then to the grid's settings in their order, each at its smallest lambda."""
+    order = {name: i for i, name in enumerate(dict.fromkeys(n for n, _ in cells))}
+    best = max(successes)
+    tied = [c for c, k in zip(cells, successes, strict=True) if k == best]
+    return min(tied, key=lambda c: (c[1] != 0, order[c[0]] if c[1] != 0 else 0, c[1]))
+
+
 # ------------------------------------------------------------------ the run
 def _run(executor: LocalExecutor | RayExecutor, batch: list[Job], desc: str) -> None:
     if batch:
@@ -307,18 +383,20 @@ def prepare_networks(plan: Plan, executor: LocalExecutor | RayExecutor, nets: tu
     batch = []
     for t in cfg.tasks:
         demos = str(plan.demos_dir(t))
-        if check_stage(plan.profile_dir(t), "profile", plan.profile_settings(t)) is None:
-            batch.append(
-                Job(
-                    f"{t}/profile",
-                    jobs.profile_job,
-                    {
-                        "folder": str(plan.profile_dir(t)),
-                        "demos_dir": demos,
-                        "settings": plan.profile_settings(t),
-                    },
+        for objective in plan.objectives():
+            settings = plan.profile_settings(t, objective)
+            if check_stage(plan.profile_dir(t, objective), "profile", settings) is None:
+                batch.append(
+                    Job(
+                        f"{t}/profile" if objective == "bme" else f"{t}/profile_{objective}",
+                        jobs.profile_job,
+                        {
+                            "folder": str(plan.profile_dir(t, objective)),
+                            "demos_dir": demos,
+                            "settings": settings,
+                        },
+                    )
                 )
-            )
         for net in nets:
             folder, settings = plan.train_dir(t, net), plan.train_settings(t, net)
             stage = "gmr" if net == "gmr" else "train"
@@ -335,7 +413,7 @@ def prepare_networks(plan: Plan, executor: LocalExecutor | RayExecutor, nets: tu
                 )
             )
     # longest first, so that the short fits fill the cores while the networks train
-    order = {"dp": 0, "act": 1, "profile": 2, "gmr": 3}
+    order = {"dp": 0, "act": 1, "profile": 2, "profile_torque_bme": 2, "gmr": 3}
     batch.sort(key=lambda j: order.get(j.key.rsplit("/", 1)[-1], 9))
     _run(executor, batch, "profiles and training")
 
@@ -344,50 +422,67 @@ def tune(
     plan: Plan,
     executor: LocalExecutor | RayExecutor,
     tasks: tuple[str, ...],
-    scales: list[float],
+    cells: list[Cell],
     extra: list[Job] | None = None,
-) -> dict[str, dict[str, Any]]:
-    """ManiDP on the validation seeds at every scale of every task (with `extra` jobs run in the
-    same batch); {task: {scale: merged evaluation record}}."""
+) -> dict[str, dict[Cell, Any]]:
+    """ManiDP on the validation seeds at every cell (guidance setting, lambda) of every task (with
+    `extra` jobs run in the same batch); {task: {cell: merged evaluation record}}."""
     cfg = plan.cfg
     batch = list(extra or [])
     for t in tasks:
-        for s in scales:
-            spec, deps = plan.policy(t, "manidp", s)
-            folder = plan.tune_dir(t) / scale_name(s)
+        for c in cells:
+            spec, deps = plan.policy(t, "manidp", c[1], c[0])
             batch += chunk_jobs(
-                plan, folder, t, spec, deps, cfg.val_seed, cfg.val_trials, f"val-{scale_name(s)}", 0
+                plan, plan.cell_dir(t, c), t, spec, deps, cfg.val_seed, cfg.val_trials, cell_label(c), 0
             )
     _run(executor, batch, "validation and test episodes")
-    out: dict[str, dict[str, Any]] = {}
+    out: dict[str, dict[Cell, Any]] = {}
     for t in tasks:
         out[t] = {}
-        for s in scales:
-            _, deps = plan.policy(t, "manidp", s)
-            folder = plan.tune_dir(t) / scale_name(s)
-            out[t][s] = merge_chunks(
-                plan, folder, t, deps, cfg.val_seed, cfg.val_trials, f"val-{scale_name(s)}"
+        for c in cells:
+            _, deps = plan.policy(t, "manidp", c[1], c[0])
+            out[t][c] = merge_chunks(
+                plan, plan.cell_dir(t, c), t, deps, cfg.val_seed, cfg.val_trials, cell_label(c)
             )
     return out
 
 
-def _tuning_record(plan: Plan, task: str, per_scale: dict[float, dict[str, Any]]) -> dict[str, Any]:
+def _tuning_record(plan: Plan, task: str, per_cell: dict[Cell, dict[str, Any]]) -> dict[str, Any]:
+    """The tuning stage's record: the paper's scales and successes (`scales`, `val_successes`, as
+    before the grid), every cell of the grid (`grid`) and the chosen one (`chosen`: lambda,
+    `chosen_setting`: its guidance setting)."""
     settings = plan.tune_settings(task)
     done = check_stage(plan.tune_dir(task), "tuning", settings)
     if done is not None:
         return done
     started = start_stage(plan.tune_dir(task), "tuning", settings)
-    scales = list(plan.cfg.scales)
-    successes = [int(per_scale[s]["result"]["successes"]) for s in scales]
+    cells = tune_cells(plan.cfg)
+    res = {c: per_cell[c]["result"] for c in cells}
+    paper = [c for c in cells if c[0] == PAPER]
+    successes = [int(res[c]["successes"]) for c in cells]
+    setting, scale = choose_cell(cells, successes)
     result = {
-        "scales": scales,
-        "val_successes": successes,
+        "scales": [c[1] for c in paper],
+        "val_successes": [int(res[c]["successes"]) for c in paper],
         "val_trials": plan.cfg.val_trials,
         "val_seeds": [plan.cfg.val_seed, plan.cfg.val_seed + plan.cfg.val_trials - 1],
-        "val_tci": [per_scale[s]["result"]["tci_mean"] for s in scales],
-        "val_bme_distance": [per_scale[s]["result"]["bme_distance_mean"] for s in scales],
-        "chosen": choose_scale(scales, successes),
-        "rule": "most validation successes; ties to the smallest scale",
+        "val_tci": [res[c]["tci_mean"] for c in paper],
+        "val_bme_distance": [res[c]["bme_distance_mean"] for c in paper],
+        "grid": [
+            {
+                "setting": c[0],
+                **({} if plan.setting(c[0]) is None else plan.setting(c[0]).guidance()),
+                "scale": c[1],
+                "successes": int(res[c]["successes"]),
+                "tci": res[c]["tci_mean"],
+                "bme_distance": res[c]["bme_distance_mean"],
+            }
+            for c in cells
+        ],
+        "chosen": scale,
+        "chosen_setting": setting,
+        "rule": "most validation successes; ties to DP (lambda 0), then the paper's guidance, then the "
+        "grid's settings in order, each at its smallest lambda",
     }
     return finish_stage(plan.tune_dir(task), "tuning", settings, result, started)
 
@@ -420,11 +515,12 @@ def run_bench(
             )
     tuned: dict[str, dict[str, Any]] = {}
     if "manidp" in cfg.methods:
-        per_task = tune(plan, executor, cfg.tasks, list(cfg.scales), extra=test_jobs)
+        per_task = tune(plan, executor, cfg.tasks, tune_cells(cfg), extra=test_jobs)
         tuned = {t: _tuning_record(plan, t, per_task[t]) for t in cfg.tasks}
         batch = []
         for t in cfg.tasks:
-            spec, deps = plan.policy(t, "manidp", tuned[t]["result"]["chosen"])
+            setting, scale = chosen_cell(tuned[t]["result"])
+            spec, deps = plan.policy(t, "manidp", scale, setting)
             batch += chunk_jobs(
                 plan,
                 plan.eval_dir(t, "manidp"),
@@ -443,8 +539,8 @@ def run_bench(
     for t in cfg.tasks:
         evals[t] = {}
         for m in cfg.methods:
-            scale = tuned[t]["result"]["chosen"] if m == "manidp" else None
-            _, deps = plan.policy(t, m, scale)
+            setting, scale = chosen_cell(tuned[t]["result"]) if m == "manidp" else (PAPER, None)
+            _, deps = plan.policy(t, m, scale, setting)
             evals[t][m] = merge_chunks(plan, plan.eval_dir(t, m), t, deps, cfg.test_seed, cfg.trials, m)
     earlier = [m for m in reported.methods if m not in cfg.methods]
     found = finished_evaluations(plan, earlier, evals, tuned)

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from manidp.bench import report_figures as figs
+from manidp.bench.pipeline import chosen_cell
 from manidp.bench.report_doc import Doc
 from manidp.bench.report_tables import (
     METHOD_NAMES,
@@ -38,7 +39,7 @@ from manidp.bench.report_tables import (
     table2,
     task_name,
 )
-from manidp.bench.results import results_csv
+from manidp.bench.results import cell_name, grid_text, results_csv
 from manidp.errors import InvalidInputError
 from manidp.utils.io import prepare_output_dir, write_text_atomic
 from manidp.viz.final_bme import plot_final_vs_desired
@@ -133,11 +134,8 @@ def _tuning_lines(results: dict[str, Any]) -> list[str]:
         if not tuning:
             lines.append(f"{task_name(task)}: guidance scale tuning {NOT_RUN}.")
             continue
-        pairs = ", ".join(
-            f"λ={s:g}: {k}/{tuning['val_trials']}"
-            for s, k in zip(tuning["scales"], tuning["val_successes"], strict=True)
-        )
-        lines.append(f"{task_name(task)}: chosen λ = {tuning.get('chosen')} on validation seeds ({pairs}).")
+        chosen = cell_name(chosen_cell(tuning), "λ = ")
+        lines.append(f"{task_name(task)}: chosen {chosen} on validation seeds ({grid_text(tuning, 'λ=')}).")
     return lines
 
 

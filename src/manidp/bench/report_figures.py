@@ -193,7 +193,8 @@ def sweep_figure(task: str, tuning: dict[str, Any], out: Path) -> tuple[str, str
         [(ci.low, ci.high) for ci in intervals],
         out / name,
         tci=tuning.get("val_tci"),
-        chosen=tuning.get("chosen"),
+        # the paper's scales only: a grid setting's lambda is on another scale
+        chosen=tuning.get("chosen") if tuning.get("chosen_setting", "paper") == "paper" else None,
         trials=trials,
         title=f"{task_name(task)}: ManiDP guidance scale on validation seeds",
     )

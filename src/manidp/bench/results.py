@@ -26,6 +26,7 @@ import io
 from pathlib import Path
 from typing import Any
 
+from manidp.bench.pipeline import PAPER, chosen_cell
 from manidp.errors import FileFormatError
 from manidp.eval.stats import mcnemar_exact, wilson_interval
 from manidp.utils.io import read_json, write_json_atomic, write_text_atomic
@@ -33,8 +34,8 @@ from manidp.utils.io import read_json, write_json_atomic, write_text_atomic
 RUNTIME_KEYS = ("workers", "threads", "ray")
 CSV_FIELDS = (
     "task", "kind", "method", "successes", "trials", "msr", "ci95_low", "ci95_high", "tci_mean", "tci_std",
-    "bme_distance_mean", "capacity_margin_min_mean", "tci_normalized_mean", "chosen_scale", "train_seconds",
-    "eval_seconds", "policy_dir", "eval_dir",
+    "bme_distance_mean", "capacity_margin_min_mean", "tci_normalized_mean", "chosen_scale", "chosen_setting",
+    "train_seconds", "eval_seconds", "policy_dir", "eval_dir",
 )  # fmt: skip
 
 
@@ -85,6 +86,24 @@ def _rel(path: Path, root: Path) -> str:
     return str(Path(path).relative_to(root))
 
 
+def cell_name(cell: tuple[str, float], lam: str = "lambda ") -> str:
+    """'lambda 0.5' for the paper's guidance, 'tweedie_late lambda 0.1' for a grid setting."""
+    name, scale = cell
+    return f"{lam}{scale:g}" if name == PAPER or scale == 0 else f"{name} {lam}{scale:g}"
+
+
+def grid_text(tuning: dict[str, Any], lam: str = "lambda ") -> str:
+    """Every cell of a tuning record with its validation successes: 'lambda 0: 3/10, ...'."""
+    cells = tuning.get("grid") or [
+        {"setting": PAPER, "scale": s, "successes": k}
+        for s, k in zip(tuning["scales"], tuning["val_successes"], strict=True)
+    ]
+    return ", ".join(
+        f"{cell_name((c['setting'], c['scale']), lam)}: {c['successes']}/{tuning['val_trials']}"
+        for c in cells
+    )
+
+
 def build_results(plan: Any, evals: dict[str, dict[str, dict]], tuned: dict[str, dict]) -> dict[str, Any]:
     """The results dict from the merged evaluation records and the tuning records."""
     from manidp.bench.stage import read_stage
@@ -118,7 +137,7 @@ def build_results(plan: Any, evals: dict[str, dict[str, dict]], tuned: dict[str,
             }
             methods[m] |= _task_columns(plan.eval_dir(t, m))
             if m == "manidp":
-                methods[m]["scale"] = tuned[t]["result"]["chosen"]
+                methods[m]["guidance_setting"], methods[m]["scale"] = chosen_cell(tuned[t]["result"])
             totals[m]["successes"] += k
             totals[m]["trials"] += n
             totals[m]["tci"] += [record["tci_mean"]] * n
@@ -168,6 +187,7 @@ def results_csv(results: dict[str, Any]) -> str:
             r = methods[m]
             row = {k: r.get(k) for k in CSV_FIELDS if k in r}
             row |= {"task": t, "kind": entry.get("kind"), "method": m, "chosen_scale": r.get("scale")}
+            row |= {"chosen_setting": r.get("guidance_setting")}
             writer.writerow(row | _rate_cells(r))
     for m, r in (results.get("overall") or {}).items():
         writer.writerow({"task": "overall", "method": m, **_rate_cells(r)})
@@ -236,11 +256,8 @@ def format_table(results: dict[str, Any]) -> str:
         notes = []
         if entry["tuning"] is not None:
             tu = entry["tuning"]
-            val = ", ".join(
-                f"{s:g}: {k}/{tu['val_trials']}"
-                for s, k in zip(tu["scales"], tu["val_successes"], strict=True)
-            )
-            notes.append(f"lambda {tu['chosen']:g} chosen on validation ({val})")
+            setting, scale = chosen_cell(tu)
+            notes.append(f"{cell_name((setting, scale))} chosen on validation ({grid_text(tu, 'lambda ')})")
         paired = entry["paired"].get("dp_vs_manidp")
         if paired is not None:
             verdict = "significant" if paired["p_value"] < 0.05 else "not significant"

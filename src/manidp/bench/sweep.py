@@ -15,7 +15,7 @@ from typing import Any
 
 from manidp.bench.config import BenchConfig
 from manidp.bench.executor import LocalExecutor, RayExecutor, make_executor
-from manidp.bench.pipeline import Plan, prepare_networks, tune
+from manidp.bench.pipeline import PAPER, Plan, prepare_networks, tune
 from manidp.errors import InvalidInputError
 from manidp.eval.stats import wilson_interval
 from manidp.utils.io import prepare_output_dir, write_json_atomic, write_text_atomic
@@ -67,10 +67,10 @@ def run_sweep(
     plan = Plan(cfg, out)
     executor = executor or make_executor(cfg.workers, cfg.ray, cfg.threads)
     prepare_networks(plan, executor, ("dp",))
-    per_task = tune(plan, executor, cfg.tasks, scales)
+    per_task = tune(plan, executor, cfg.tasks, [(PAPER, s) for s in scales])
     rows: dict[str, dict[str, Any]] = {}
     for task, records in per_task.items():
-        res = [records[s]["result"] for s in scales]
+        res = [records[(PAPER, s)]["result"] for s in scales]
         cis = [wilson_interval(r["successes"], r["episodes"]) for r in res]
         rows[task] = {
             "kind": cfg.kind(task),

@@ -14,6 +14,10 @@ Which configurations the BMEs describe (`source`):
   and action j reaches the joints only at step j + 1: `shift` = 1 assigns the BME of qpos at step
   i + 1 to time i (the posture the action of step i leads to).
 `shift` = N in general assigns sample i + N to time i / fps (the last N steps are dropped).
+
+`objective` "torque_bme" fits the torque-aware ellipsoid instead (`manidp.manipulability.objective`,
+the robot's joints weighted by their inverse torque limits): the profile of what ManiDP's
+torque-aware guidance compares. It needs the robot; the metadata names the objective.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from manidp.data.dataset import episode_files
 from manidp.errors import FileFormatError, InvalidInputError
 from manidp.learning.spd_gmm import SPDGMM
 from manidp.manipulability.metrics import mra
+from manidp.manipulability.objective import OBJECTIVES, objective_ellipsoid
 from manidp.robot.dual_arm import DualArm
 
 SOURCES = ("actions", "qpos")
@@ -60,6 +65,7 @@ class ProfileDemos:
     kind: str
     source: str = "qpos"
     shift: int = 0
+    objective: str = "bme"
 
     def flat(self) -> tuple[np.ndarray, np.ndarray]:
         return np.concatenate(self.t), np.concatenate(self.bme)
@@ -144,6 +150,7 @@ def load_profile_demos(
     source: str | None = None,
     shift: int | None = None,
     format: str | None = None,
+    objective: str = "bme",
 ) -> ProfileDemos:
     """Read and select the demonstrations. `folder` holds native episodes, ALOHA / X-Trainer
     recordings or a LeRobot dataset (`format` "hdf5" / "lerobot", default detected); recordings at
@@ -152,9 +159,17 @@ def load_profile_demos(
     (required); "qpos" those of /observations/qpos with `robot`, or without it reads the files'
     /observations/bme. `shift` N >= 0 puts the BME of step i + N at time i / fps. None takes
     DEFAULT_SOURCE / DEFAULT_SHIFT; without `robot` the only BMEs there are the stored ones (of
-    qpos), so source None then means "qpos"."""
+    qpos), so source None then means "qpos". `objective` "torque_bme" computes the torque-aware
+    ellipsoids instead (with `robot`, required)."""
     if kind not in ("bam", "brm"):
         raise InvalidInputError(f"kind must be 'bam' or 'brm', got {kind!r}")
+    if objective not in OBJECTIVES:
+        raise InvalidInputError(f"objective must be one of {list(OBJECTIVES)}, got {objective!r}")
+    if objective != "bme" and robot is None:
+        raise InvalidInputError(
+            f"objective {objective!r} weights the joints by the robot's torque limits: pass robot= "
+            "(e.g. 'aloha')"
+        )
     if source is None:
         source = DEFAULT_SOURCE if robot is not None else "qpos"
     shift = DEFAULT_SHIFT if shift is None else shift
@@ -185,7 +200,10 @@ def load_profile_demos(
     for path, (qpos, stored, tci_steps, fps) in zip(chosen, rows, strict=True):
         if arm is not None:
             q = torch.from_numpy(qpos)
-            stored = (arm.bam(q) if kind == "bam" else arm.brm(q)).numpy()
+            if objective == "bme":
+                stored = (arm.bam(q) if kind == "bam" else arm.brm(q)).numpy()
+            else:
+                stored = objective_ellipsoid(arm, q, kind, objective).numpy()
         elif stored is None:
             raise FileFormatError(f"{path} has no /observations/bme; pass robot= to compute it from qpos")
         if len(stored) <= shift:
@@ -194,7 +212,7 @@ def load_profile_demos(
         t.append(np.arange(len(stored)) / fps)
         bme.append(stored)
         tci.append(None if tci_steps is None else float(tci_steps.mean()))
-    return ProfileDemos(chosen, t, bme, tci, robot, kind, source, shift)
+    return ProfileDemos(chosen, t, bme, tci, robot, kind, source, shift, objective)
 
 
 def fit_expert_profile(demos: ProfileDemos, n_components: int = 5, reg: float = 1e-4) -> SPDGMM:
@@ -206,6 +224,7 @@ def fit_expert_profile(demos: ProfileDemos, n_components: int = 5, reg: float = 
         "kind": demos.kind,
         "source": demos.source,
         "shift": demos.shift,
+        "objective": demos.objective,
         "time_unit": "s",
         "episodes": [f.name for f in demos.files],
     }
@@ -230,12 +249,13 @@ def fit_profile_from_episodes(
     source: str | None = None,
     shift: int | None = None,
     format: str | None = None,
+    objective: str = "bme",
 ) -> tuple[SPDGMM, ProfileDemos, dict]:
     """Select the demonstrations of `folder`, fit the expert profile and score its reproduction
     (`manidp fit-bme --data`, `manidp bench`): (model, demos, summary) with the summary naming
     the episodes, their mean TCI, the sample count, the EM iterations and the MRA per
     demonstration (mean and population std)."""
-    demos = load_profile_demos(folder, robot, kind, select, episodes, source, shift, format)
+    demos = load_profile_demos(folder, robot, kind, select, episodes, source, shift, format, objective)
     model = fit_expert_profile(demos, n_components, reg)
     per_demo = reproduction_mra(model, demos)
     summary = {
@@ -243,6 +263,7 @@ def fit_profile_from_episodes(
         "robot": robot,
         "source": demos.source,
         "shift": demos.shift,
+        "objective": objective,
         "episodes": [f.name for f in demos.files],
         "mean_tci": demos.mean_tci,
         "n_samples": int(sum(len(t) for t in demos.t)),
