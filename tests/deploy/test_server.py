@@ -119,3 +119,26 @@ def test_survives_a_client_that_disconnects_mid_request(server):
     with PolicyClient("127.0.0.1", server.port) as client:
         client.reset()
         assert client.act(observations(1)[0]).shape == (14,)
+
+
+def test_a_reading_outside_the_joint_limits_never_moves_the_action_out(server):
+    """qpos[0] = 5.0 (limit pi) and qpos[1] = 1e6 are refused in one line, before the policy runs;
+    the old server stepped from them and answered 4.83 rad and 1e6 rad."""
+    limits = SafetyLimits.for_robot("aloha")
+    good = observations(1)[0]
+    with PolicyClient("127.0.0.1", server.port) as client:
+        for joint, value in ((0, 5.0), (1, 1e6)):
+            client.reset(seed=0)
+            qpos = good["qpos"].copy()
+            qpos[joint] = value
+            with pytest.raises(
+                PolicyServerError, match=rf"qpos\[{joint}\] = .* lies outside the joint limits"
+            ):
+                client.act({**good, "qpos": qpos})
+            assert "\n" not in client.last_reply["error"]
+        client.reset(seed=0)
+        qpos = good["qpos"].copy()
+        qpos[0] = limits.upper[0] + 0.05  # a little outside: the action stays within the limits
+        a = client.act({**good, "qpos": qpos})
+        assert np.all(a <= np.asarray(limits.upper)) and np.all(a >= np.asarray(limits.lower))
+        assert client.last_reply["safety"]["qpos_outside"] == [0] and client.last_reply["step"] == 1

@@ -219,3 +219,39 @@ def test_safety_limits_are_applied_and_recorded(tmp_path, task):
         evaluate_policy(
             IdlePolicy, EvalConfig(task=task, episodes=1, out=tmp_path / "p", safety=limits), progress=False
         )
+
+
+def test_safety_refuses_a_reading_far_outside_and_keeps_actions_within_limits(tmp_path, task, monkeypatch):
+    """The limits are narrowed so that the start posture lies beyond one joint's upper limit. 0.5 rad
+    beyond (more than the step limit): the evaluation stops with one line naming the step, the seed
+    and the joint (the old code stepped from the reading and sent actions beyond the limit). 0.1 rad
+    beyond: every action the environment receives lies within the limits, and the records count the
+    steps whose reading was outside."""
+    from manidp.policies.safety import SafetyLimits
+    from manidp.sim.env import BimanualEnv
+
+    env = BimanualEnv(task)
+    q0, _ = env.reset(seed=EVAL_SEED)
+    env.close()
+    base = SafetyLimits.for_robot("aloha", max_step=0.17)
+
+    def narrowed(by):
+        upper = list(base.upper)
+        upper[1] = float(q0["qpos"][1]) - by
+        return SafetyLimits(base.lower, tuple(upper), 0.17)
+
+    sent = []
+    original = BimanualEnv.check_action
+    monkeypatch.setattr(
+        BimanualEnv, "check_action", lambda self, a: sent.append(np.array(a)) or original(self, a)
+    )
+    far = EvalConfig(task=task, episodes=1, out=tmp_path / "far", safety=narrowed(0.5).to_dict(), plot=False)
+    with pytest.raises(InvalidInputError, match=r"safety at step 0 of seed 30000: the measured qpos\[1\]"):
+        evaluate_policy(JumpPolicy, far, progress=False)
+    assert not sent
+    limits = narrowed(0.1)
+    cfg = EvalConfig(task=task, episodes=1, out=tmp_path / "out", safety=limits.to_dict(), plot=False)
+    summary = evaluate_policy(JumpPolicy, cfg, progress=False)
+    lo, hi = np.asarray(limits.lower), np.asarray(limits.upper)
+    assert len(sent) >= 30 and all(np.all((lo <= a) & (a <= hi)) for a in sent)
+    assert summary["safety_qpos_outside_steps"] >= 1

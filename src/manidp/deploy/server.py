@@ -196,6 +196,7 @@ class PolicyServer:
     def _act(self, obs: Any) -> dict[str, Any]:
         start = time.perf_counter()
         obs = self.check_observation(obs)
+        self.safety.check_qpos(obs["qpos"])  # a reading no safe action can follow: refused up front
         kwargs = {"generator": self._generator} if self._takes_generator else {}
         action = self.policy.select_action(obs, **kwargs)
         safe, report = self.safety(action, obs["qpos"])

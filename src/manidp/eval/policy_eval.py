@@ -239,7 +239,12 @@ class EpisodeRunner:
         gen = episode_generator(seed, cfg.sampling_seed)
         frames: list[np.ndarray] = []
         effort: list[float] = []  # at the observation before each action
-        limited = {"safety_clipped_steps": 0, "safety_step_limited_steps": 0, "safety_largest_change": 0.0}
+        limited = {
+            "safety_clipped_steps": 0,
+            "safety_step_limited_steps": 0,
+            "safety_qpos_outside_steps": 0,
+            "safety_largest_change": 0.0,
+        }
         step = 0
 
         def act(obs: dict[str, Any]) -> np.ndarray:
@@ -247,11 +252,17 @@ class EpisodeRunner:
             effort.append(self.effort())
             if video:
                 frames.append(self._frame(obs))
+            if self.safety is not None:
+                try:
+                    self.safety.check_qpos(obs["qpos"])
+                except InvalidInputError as err:
+                    raise type(err)(f"safety at step {step} of seed {seed}: {err}") from err
             action = policy.select_action(obs, generator=gen)
             if isinstance(action, torch.Tensor):
                 action = action.detach().cpu().numpy()
             if self.safety is not None:
                 action, report = self.safety(action, obs["qpos"])
+                limited["safety_qpos_outside_steps"] += bool(report.qpos_outside)
                 limited["safety_clipped_steps"] += bool(report.clipped)
                 limited["safety_step_limited_steps"] += bool(report.step_limited)
                 limited["safety_largest_change"] = max(
@@ -407,6 +418,7 @@ def _safety_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "safety_episodes_limited": sum(1 for c, s in zip(clipped, stepped, strict=True) if c or s),
         "safety_clipped_steps": sum(clipped),
         "safety_step_limited_steps": sum(stepped),
+        "safety_qpos_outside_steps": sum(int(r.get("safety_qpos_outside_steps", 0)) for r in rows),
         "safety_largest_change": max(float(r["safety_largest_change"]) for r in rows),
     }
 
