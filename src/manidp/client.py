@@ -8,7 +8,9 @@
             robot.command(action)                                      # 10 Hz
 
 `act` raises `PolicyServerError` with the server's one-line message for a refused request (the
-server keeps serving); `last_reply["safety"]` says which safety limit changed the action.
+server keeps serving), and for a request that cannot be sent (a value that is not a number or an
+array, a request beyond the server's `max_message_bytes`); `last_reply["safety"]` says which safety
+limit changed the action.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from manidp.deploy.protocol import pack, unpack
-from manidp.errors import ManidpError
+from manidp.errors import InvalidInputError, ManidpError
 
 
 class PolicyServerError(ManidpError):
@@ -29,6 +31,8 @@ class PolicyClient:
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, timeout_s: float = 10.0) -> None:
         import zmq
 
+        if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
+            raise InvalidInputError(f"port must be in 1..65535, got {port!r}")
         self.address, self.timeout_ms = f"tcp://{host}:{port}", int(timeout_s * 1000)
         self._ctx = zmq.Context()
         self._socket = None
@@ -48,10 +52,20 @@ class PolicyClient:
     def _call(self, message: dict[str, Any]) -> dict[str, Any]:
         import zmq
 
+        try:
+            payload = pack(message)
+        except (TypeError, ValueError, OverflowError) as err:  # InvalidInputError is a ValueError
+            raise PolicyServerError(f"cannot send {message.get('cmd')!r}: {err}") from err
+        limit = self.info.get("max_message_bytes")
+        if isinstance(limit, int) and len(payload) > limit:
+            raise PolicyServerError(
+                f"the {message.get('cmd')!r} request is {len(payload)} bytes, beyond the server's limit of "
+                f"{limit} bytes (manidp serve --max-message-mb); send smaller images"
+            )
         if self._socket is None:
             self._connect()
         try:
-            self._socket.send(pack(message))
+            self._socket.send(payload)
             reply = unpack(self._socket.recv())
         except zmq.Again as err:
             self._socket.close()  # a REQ socket that missed its reply cannot be reused
@@ -78,7 +92,11 @@ class PolicyClient:
         and images {camera: (H, W, 3) uint8}."""
         if self.session is None:
             self.hello()
-        message = {"cmd": "act", "session": self.session, "obs": _arrays(obs)}
+        try:
+            arrays = _arrays(obs)
+        except (TypeError, ValueError, OverflowError) as err:
+            raise PolicyServerError(f"obs cannot be sent ({err}); expected a map of numeric arrays") from err
+        message = {"cmd": "act", "session": self.session, "obs": arrays}
         return np.asarray(self._call(message)["action"], dtype=np.float64)
 
     def close(self) -> None:
@@ -100,6 +118,8 @@ class PolicyClient:
 
 
 def _arrays(obs: dict[str, Any]) -> dict[str, Any]:
+    if not isinstance(obs, dict):
+        raise TypeError(f"obs is a {type(obs).__name__}, not a map")
     out: dict[str, Any] = {}
     for key, value in obs.items():
         if isinstance(value, dict):

@@ -142,3 +142,76 @@ def test_a_reading_outside_the_joint_limits_never_moves_the_action_out(server):
         a = client.act({**good, "qpos": qpos})
         assert np.all(a <= np.asarray(limits.upper)) and np.all(a >= np.asarray(limits.lower))
         assert client.last_reply["safety"]["qpos_outside"] == [0] and client.last_reply["step"] == 1
+
+
+def test_user_mistakes_get_one_line_errors_not_internal_ones(server, caplog):
+    """A ragged qpos list and a boolean seed are the client's mistakes: one line naming the input,
+    no traceback in the log (both were 'internal error' before)."""
+    import logging
+
+    caplog.set_level(logging.ERROR, logger="manidp.deploy.server")
+    hello = server.handle(pack({"cmd": "hello"}))
+    session = hello["session"]
+    ragged = {"qpos": [[0.0] * 14, [0.0]], "object_state": []}
+    reply = server.handle(pack({"cmd": "act", "session": session, "obs": ragged}))
+    assert not reply["ok"] and "ragged" in reply["error"] and "internal" not in reply["error"]
+    reply = server.handle(pack({"cmd": "reset", "session": session, "seed": True}))
+    assert not reply["ok"] and reply["error"] == "seed must be an integer (or null), got True"
+    assert server.handle(pack({"cmd": "reset", "session": session, "seed": 7}))["ok"]
+    assert not [r for r in caplog.records if "request failed" in r.getMessage()]
+    server.handle(pack({"cmd": "bye", "session": session}))
+
+
+def test_client_refuses_what_it_cannot_send_with_its_own_error(server):
+    with PolicyClient("127.0.0.1", server.port) as client:
+        client.reset()
+        with pytest.raises(PolicyServerError, match="obs cannot be sent"):
+            client.act({**observations(1)[0], "note": object()})
+        with pytest.raises(PolicyServerError, match="obs cannot be sent"):
+            client.act({**observations(1)[0], "note": "text"})
+        with pytest.raises(PolicyServerError, match="cannot send 'reset'"):
+            client.reset(seed=object())
+        assert client.act(observations(1)[0]).shape == (14,)  # the session goes on
+
+
+def test_ports_outside_the_tcp_range_are_refused(policy):
+    from manidp.errors import InvalidInputError
+
+    for port in (70000, -1, 65536):
+        with pytest.raises(InvalidInputError, match=rf"port must be in 1\.\.65535.*got {port}"):
+            PolicyServer(policy, SafetyLimits.for_robot("aloha"), ServerConfig(port=port))
+        with pytest.raises(InvalidInputError, match=r"port must be in 1\.\.65535"):
+            PolicyClient("127.0.0.1", port)
+
+
+def test_an_oversized_request_is_dropped_on_arrival(policy):
+    """With a 1 MiB limit, a 5 MiB request never reaches the server's handler (ZeroMQ's MAXMSGSIZE
+    drops it as it arrives); PolicyClient refuses it itself from hello's limit; serving goes on."""
+    import zmq
+
+    limit = 1024 * 1024
+    srv = PolicyServer(
+        policy, SafetyLimits.for_robot("aloha"), ServerConfig(port=0, robot="aloha", max_message_bytes=limit)
+    )
+    thread = srv.start()
+    try:
+        big = {"qpos": np.zeros(14), "object_state": np.zeros(5 * limit // 8)}
+        with PolicyClient("127.0.0.1", srv.port, timeout_s=5) as client:
+            client.reset()
+            assert client.info["max_message_bytes"] == limit
+            with pytest.raises(PolicyServerError, match=rf"beyond the server's limit of {limit} bytes"):
+                client.act(big)
+            before = srv.requests
+            raw = zmq.Context.instance().socket(zmq.REQ)
+            raw.setsockopt(zmq.LINGER, 0)
+            raw.setsockopt(zmq.RCVTIMEO, 1500)
+            raw.connect(f"tcp://127.0.0.1:{srv.port}")
+            raw.send(pack({"cmd": "act", "session": client.session, "obs": big}))
+            with pytest.raises(zmq.Again):  # dropped, never answered
+                raw.recv()
+            raw.close()
+            assert srv.requests == before
+            assert client.act(observations(1)[0]).shape == (14,)
+    finally:
+        srv.stop()
+        thread.join(5)

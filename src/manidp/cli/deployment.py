@@ -8,9 +8,23 @@ from pathlib import Path
 from manidp.cli.args import (
     ROBOTS,
     nonnegative_float,
-    nonnegative_int,
+    positive_float,
 )
 from manidp.errors import InvalidInputError
+
+
+def tcp_port(text: str) -> int:
+    """A TCP port, 1..65535, or 0 (pick a free one); anything else is refused at parse time (a
+    larger number would be wrapped by the socket layer to another port than the one printed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a TCP port 1..65535 (0: a free one), got {text!r}"
+        ) from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a TCP port 1..65535 (0: a free one), got {text!r}")
+    return value
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
@@ -22,12 +36,15 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from manidp.robot.dual_arm import DualArm
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    config = ServerConfig(
+        host=args.host, port=args.port, seed=args.seed, max_message_bytes=int(args.max_message_mb * 2**20)
+    )
+    config.check()  # before the policy is loaded
     policy = load_policy(args.policy)
-    robot = args.robot or getattr(policy, "robot", None)
+    robot = config.robot = args.robot or getattr(policy, "robot", None)
     if robot is None:
         raise InvalidInputError("--robot is needed for the safety limits (the policy folder names none)")
     limits = SafetyLimits.for_robot(robot, max_step=None if args.max_step == 0 else args.max_step)
-    config = ServerConfig(host=args.host, port=args.port, robot=robot, seed=args.seed)
     server = PolicyServer(policy, limits, config)
     seconds = server.warm_up(DualArm.named(robot).home.numpy())
     print(
@@ -55,7 +72,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
     )
     p.add_argument(
-        "--port", type=nonnegative_int, default=8765, help="TCP port (default 8765; 0 picks a free one)"
+        "--port", type=tcp_port, default=8765, help="TCP port 1..65535 (default 8765; 0 picks a free one)"
     )
     p.add_argument(
         "--robot", choices=ROBOTS, default=None, help="robot of the safety limits (default: the policy's)"
@@ -67,4 +84,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="largest arm joint change per control period, rad (default 0.17; 0 turns it off)",
     )
     p.add_argument("--seed", type=int, default=0, help="sampling seed of each episode (default 0)")
+    p.add_argument(
+        "--max-message-mb",
+        type=positive_float,
+        default=32.0,
+        help="largest request in MiB, dropped on arrival beyond it (default 32: four full-HD frames fit)",
+    )
     p.set_defaults(func=_cmd_serve)

@@ -12,9 +12,27 @@ from manidp.cli.args import (
     nonnegative_int,
     positive_int,
 )
+from manidp.errors import InvalidInputError
+
+
+def _safety(args: argparse.Namespace) -> dict | None:
+    """The safety limits of `--safety ROBOT [--max-step RAD]`; `--max-step` alone is refused, as it
+    would be ignored."""
+    from manidp.policies.safety import DEFAULT_MAX_STEP, SafetyLimits
+
+    if args.safety is None:
+        if args.max_step is not None:
+            raise InvalidInputError(
+                f"--max-step {args.max_step:g} needs --safety ROBOT (the step limit is one of a robot's "
+                "safety limits); add e.g. --safety aloha, or drop --max-step"
+            )
+        return None
+    step = DEFAULT_MAX_STEP if args.max_step is None else args.max_step
+    return SafetyLimits.for_robot(args.safety, None if step == 0 else step).to_dict()
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    safety = _safety(args)  # before anything is loaded
     if args.threads is not None:
         from manidp.utils.threads import limit_threads
 
@@ -23,7 +41,6 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     from manidp.eval import EvalConfig, evaluate_policy
     from manidp.policies import load_policy
-    from manidp.policies.safety import SafetyLimits
 
     changes = {k: v for k, v in (("scale", args.scale), ("variant", args.variant)) if v is not None}
     factory = partial(load_policy, args.policy, guidance=args.guidance, profile=args.profile, **changes)
@@ -40,9 +57,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         cameras=tuple(probe.config.cameras),
         image_size=tuple(probe.config.image_size),
         label=label,
-        safety=None
-        if args.safety is None
-        else SafetyLimits.for_robot(args.safety, None if args.max_step == 0 else args.max_step).to_dict(),
+        safety=safety,
     )
     summary = evaluate_policy(factory, cfg)
     if args.json:
@@ -103,8 +118,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--max-step",
         type=nonnegative_float,
-        default=0.17,
-        help="with --safety: largest arm joint change per control period, rad (default 0.17; 0: off)",
+        default=None,
+        help="with --safety (refused without it): largest arm joint change per control period, rad "
+        "(default 0.17; 0: off)",
     )
     p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default 1)")
     p.add_argument(

@@ -16,7 +16,11 @@ import numpy as np
 from manidp.errors import InvalidInputError
 
 DTYPES = ("float32", "float64", "uint8", "int32", "int64", "bool")
-MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+DEFAULT_MAX_MESSAGE_BYTES = 32 * 1024 * 1024
+"""The largest request the server takes by default. The largest legitimate one is an observation
+with camera frames: four raw 720p frames (1280 x 720 x 3 uint8) are 11 MB, four full-HD frames
+25 MB; the joint values and msgpack's framing add a few kB. Configurable (`ServerConfig`,
+`manidp serve --max-message-mb`)."""
 
 
 def _encode(obj: Any) -> Any:
@@ -49,10 +53,11 @@ def pack(message: dict[str, Any]) -> bytes:
     return msgpack.packb(message, default=_encode, use_bin_type=True)
 
 
-def unpack(raw: bytes) -> dict[str, Any]:
-    """A received message; anything but a well-formed map raises InvalidInputError."""
-    if len(raw) > MAX_MESSAGE_BYTES:
-        raise InvalidInputError(f"message of {len(raw)} bytes exceeds {MAX_MESSAGE_BYTES}")
+def unpack(raw: bytes, max_bytes: int | None = DEFAULT_MAX_MESSAGE_BYTES) -> dict[str, Any]:
+    """A received message; anything but a well-formed map of at most `max_bytes` (None: any size)
+    raises InvalidInputError."""
+    if max_bytes is not None and len(raw) > max_bytes:
+        raise InvalidInputError(f"message of {len(raw)} bytes exceeds the limit of {max_bytes} bytes")
     try:
         message = msgpack.unpackb(raw, object_hook=_decode, raw=False, strict_map_key=True)
     except InvalidInputError:

@@ -5,9 +5,11 @@ session (a second client is refused with a clear "busy" reply until the first sa
 been silent for `session_timeout_s`). Each "act" request is validated (keys, shapes, dtypes, NaN)
 before the policy sees it; a bad request gets an error reply and the server keeps serving. Every
 action passes the safety limits (`manidp.policies.safety`) and the reply says which were applied.
-A client that disconnects mid-request loses its reply; nothing else happens.
+A client that disconnects mid-request loses its reply; nothing else happens. A request larger than
+`max_message_bytes` is dropped by ZeroMQ on arrival (its `MAXMSGSIZE`; the sender is disconnected),
+before it is buffered; `hello` tells the limit, so `PolicyClient` refuses such a request itself.
 
-    hello                  -> {ok, session, policy, obs_keys, cameras, action_dim}
+    hello                  -> {ok, session, policy, obs_keys, cameras, action_dim, max_message_bytes}
     reset {seed}           -> {ok}                        (new episode; seeds the sampling noise)
     act {obs}              -> {ok, action (14,), safety {...}, step, server_ms}
     bye                    -> {ok}
@@ -27,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from manidp.deploy.protocol import pack, unpack
+from manidp.deploy.protocol import DEFAULT_MAX_MESSAGE_BYTES, pack, unpack
 from manidp.errors import InvalidInputError, ManidpError, ShapeError
 from manidp.policies.safety import ActionSafety, SafetyLimits
 
@@ -42,6 +44,16 @@ class ServerConfig:
     kind: str | None = None  # "bam" / "brm"; default: the policy's
     session_timeout_s: float = 30.0
     seed: int = 0
+    max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES  # larger requests are dropped on arrival
+
+    def check(self) -> None:
+        """One clear line for a port outside 0..65535 (0: a free one) or a bad size limit."""
+        if isinstance(self.port, bool) or not isinstance(self.port, int) or not 0 <= self.port <= 65535:
+            raise InvalidInputError(f"port must be in 1..65535 (0: pick a free one), got {self.port!r}")
+        if not isinstance(self.max_message_bytes, int) or self.max_message_bytes < 1024:
+            raise InvalidInputError(
+                f"max_message_bytes must be an integer >= 1024, got {self.max_message_bytes!r}"
+            )
 
 
 class PolicyServer:
@@ -51,6 +63,7 @@ class PolicyServer:
         import zmq
 
         self.policy, self.config = policy, config or ServerConfig()
+        self.config.check()
         self.safety = ActionSafety(limits)
         self.robot = self.config.robot or getattr(policy, "robot", None)
         guidance = getattr(policy, "guidance_config", None)
@@ -61,6 +74,7 @@ class PolicyServer:
         self._ctx = zmq.Context()
         self._socket = self._ctx.socket(zmq.ROUTER)
         self._socket.setsockopt(zmq.LINGER, 0)
+        self._socket.setsockopt(zmq.MAXMSGSIZE, self.config.max_message_bytes)
         try:
             if self.config.port == 0:
                 self.port = self._socket.bind_to_random_port(f"tcp://{self.config.host}")
@@ -141,7 +155,7 @@ class PolicyServer:
         """One request -> its reply (never raises for a bad request)."""
         self.requests += 1
         try:
-            message = unpack(payload)
+            message = unpack(payload, self.config.max_message_bytes)
             cmd = message.get("cmd")
             if cmd == "hello":
                 return self._hello()
@@ -177,6 +191,7 @@ class PolicyServer:
             "obs_keys": ["qpos", "object_state"] + ([] if self.robot else ["bme"]),
             "cameras": list(getattr(cfg, "cameras", ())),
             "action_dim": 14,
+            "max_message_bytes": self.config.max_message_bytes,
         }
 
     def _check_session(self, message: dict[str, Any]) -> None:
@@ -185,8 +200,10 @@ class PolicyServer:
         self._last_seen = time.monotonic()
 
     def _reset(self, seed: Any) -> dict[str, Any]:
-        if seed is not None and not isinstance(seed, int):
-            raise InvalidInputError(f"seed must be an integer, got {seed!r}")
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, int) or not -(2**63) <= seed < 2**64
+        ):
+            raise InvalidInputError(f"seed must be an integer (or null), got {seed!r}")
         self.policy.reset()
         self.safety.reset()
         self._generator = torch.Generator().manual_seed(self.config.seed if seed is None else seed)
@@ -262,7 +279,12 @@ def _array(obs: dict[str, Any], key: str, shape: tuple[int, ...]) -> np.ndarray:
         raise InvalidInputError(f"obs lacks {key!r} {shape}")
     value = obs[key]
     if isinstance(value, list):
-        value = np.asarray(value)
+        try:
+            value = np.asarray(value)
+        except (ValueError, TypeError, OverflowError):  # a ragged or mixed list
+            raise ShapeError(
+                f"obs {key!r} is a ragged or mixed list; expected a numeric array {shape}"
+            ) from None
     if not isinstance(value, np.ndarray) or value.dtype.kind not in "fiu":
         raise InvalidInputError(f"obs {key!r} must be a numeric array {shape}")
     if value.shape != shape:
