@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 import torch
 
+from manidp.robot.constructors import register
 from manidp.robot.dual_arm import DualArm, JointLimits
 from manidp.robot.files import dual_arm_from_model
 
@@ -70,6 +71,7 @@ def _aloha_model() -> mujoco.MjModel:
     return aloha_spec().compile()
 
 
+@register("aloha")
 def build_aloha() -> DualArm:
     model = _aloha_model()
     arm = dual_arm_from_model(model, *EE_SITES, name="aloha")

@@ -15,6 +15,7 @@ import torch
 
 from manidp.errors import ShapeError
 from manidp.robot.chain import KinematicChain
+from manidp.robot.constructors import construct
 from manidp.robot.ellipsoids import (
     Block,
     bam,
@@ -243,35 +244,29 @@ class DualArm:
         return brm(self.relative_jacobian(q), weights, block=block)
 
     # ---------------------------------------------------------- constructors
+    # The builders live in aloha.py, nova2.py and files.py and register themselves in
+    # `manidp.robot.constructors` (imported with `manidp.robot`): no import back from here.
     @classmethod
     def named(cls, name: str) -> DualArm:
         """A built-in robot by name: one of `ROBOTS`."""
-        if name == "aloha":
-            return cls.aloha()
-        if name == "nova2_xtrainer":
-            return cls.nova2_xtrainer()
-        raise ValueError(f"robot must be one of {ROBOTS}, got {name!r}")
+        if name not in ROBOTS:
+            raise ValueError(f"robot must be one of {ROBOTS}, got {name!r}")
+        return construct(name)
 
     @classmethod
     def aloha(cls) -> DualArm:
         """ALOHA: two ViperX 300s arms from the gym-aloha MJCF, end-effector sites between the fingers."""
-        from manidp.robot.aloha import build_aloha
-
-        return build_aloha()
+        return construct("aloha")
 
     @classmethod
     def nova2_xtrainer(cls, **kwargs: Any) -> DualArm:
         """DOBOT X-Trainer: two Nova2 arms from the public DH table (see `manidp.robot.nova2`)."""
-        from manidp.robot.nova2 import build_nova2_xtrainer
-
-        return build_nova2_xtrainer(**kwargs)
+        return construct("nova2_xtrainer", **kwargs)
 
     @classmethod
     def from_mjcf(cls, path: str, left: str, right: str, name: str | None = None) -> DualArm:
         """Any MJCF robot: `left` and `right` name the end-effector sites; bases come from the file."""
-        from manidp.robot.files import dual_arm_from_mjcf
-
-        return dual_arm_from_mjcf(path, left, right, name=name)
+        return construct("mjcf", path, left, right, name=name)
 
     @classmethod
     def from_urdf(
@@ -285,9 +280,7 @@ class DualArm:
     ) -> DualArm:
         """Any URDF robot: `left`/`right` name the end-effector links; base poses (4x4) are the
         world poses of the URDF root for each arm (identity: one URDF holding both arms)."""
-        from manidp.robot.files import dual_arm_from_urdf
-
-        return dual_arm_from_urdf(path, left, right, left_base=left_base, right_base=right_base, name=name)
+        return construct("urdf", path, left, right, left_base=left_base, right_base=right_base, name=name)
 
 
 def _is_full(w: Weights) -> bool:

@@ -13,6 +13,7 @@ import torch
 
 from manidp.errors import FileFormatError
 from manidp.robot.chain import KinematicChain
+from manidp.robot.constructors import register
 from manidp.robot.dual_arm import DualArm, JointLimits
 from manidp.robot.mujoco_chain import RobotModelError, chain_from_mujoco
 from manidp.utils.tensor import as_float64
@@ -51,6 +52,7 @@ def dual_arm_from_model(model: mujoco.MjModel, left: str, right: str, name: str 
     )
 
 
+@register("mjcf")
 def dual_arm_from_mjcf(path: str | Path, left: str, right: str, name: str | None = None) -> DualArm:
     path = Path(path)
     if not path.exists():
@@ -140,6 +142,7 @@ def _urdf_chain(root: ET.Element, ee_link: str, where: str) -> tuple[KinematicCh
     return chain, {"names": names, "lower": lower, "upper": upper, "velocity": velocity, "effort": effort}
 
 
+@register("urdf")
 def dual_arm_from_urdf(
     path: str | Path,
     left: str,

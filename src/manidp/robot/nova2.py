@@ -15,6 +15,7 @@ import math
 
 import torch
 
+from manidp.robot.constructors import register
 from manidp.robot.dual_arm import DualArm, JointLimits
 from manidp.robot.files import stack_chains
 from manidp.robot.serial_chain import DHChain, DHJoint
@@ -44,6 +45,7 @@ def base_pose(x: float, y: float = 0.0, z: float = 0.0, yaw: float = 0.0) -> tor
     return pose
 
 
+@register("nova2_xtrainer")
 def build_nova2_xtrainer(
     separation: float = 1.08,
     left_base: torch.Tensor | None = None,
