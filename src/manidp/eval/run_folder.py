@@ -8,12 +8,11 @@ matches (older folders wrote some settings as null, or not at all).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 from manidp.errors import FileFormatError, InvalidInputError
-from manidp.utils.io import read_json, rewrite_lines, write_json_atomic
+from manidp.utils.io import read_json, read_jsonl, write_json_atomic
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "eval_config.json"
@@ -28,29 +27,12 @@ def load_records(out: str | Path) -> list[dict[str, Any]]:
 
     A malformed last line (a run killed while writing it) is dropped from the file; a malformed
     line elsewhere raises FileFormatError."""
-    path = Path(out) / EPISODES_FILE
-    if not path.exists():
-        return []
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
-    except UnicodeDecodeError as err:
-        raise FileFormatError(f"{path} is not an episode-records file (not UTF-8 text: {err})") from err
-    records = []
-    for i, line in enumerate(lines):
-        try:
-            rec = json.loads(line)
-            if not isinstance(rec, dict) or any(k not in rec for k in RECORD_KEYS) or not line.endswith("\n"):
-                raise ValueError("incomplete record")
-        except ValueError as err:
-            if i == len(lines) - 1:
-                rewrite_lines(path, lines[:-1])  # drop the torn last line (atomic)
-                break
-            raise FileFormatError(
-                f"{path}, line {i + 1}, is not an episode record ({err}); expected JSON with keys "
-                f"{list(RECORD_KEYS)}"
-            ) from err
-        records.append(rec)
-    return records
+    return read_jsonl(Path(out) / EPISODES_FILE, "episode record", check=_check_record)
+
+
+def _check_record(rec: Any) -> None:
+    if not isinstance(rec, dict) or any(k not in rec for k in RECORD_KEYS):
+        raise ValueError(f"incomplete record; expected JSON with keys {list(RECORD_KEYS)}")
 
 
 def config_differences(stored: dict[str, Any], identity: dict[str, Any]) -> list[str]:

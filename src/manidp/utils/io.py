@@ -80,11 +80,17 @@ def prepare_output_dir(path: str | os.PathLike, what: str = "output folder") -> 
     return path
 
 
-def read_jsonl(path: str | os.PathLike, what: str, drop_torn_tail: bool = True) -> list[Any]:
+def read_jsonl(
+    path: str | os.PathLike,
+    what: str,
+    drop_torn_tail: bool = True,
+    check: Callable[[Any], None] | None = None,
+) -> list[Any]:
     """The JSON values of a JSON-lines file, one per line (empty when there is no file).
 
-    A malformed or unterminated last line (a writer killed mid-line) is removed from the file when
-    `drop_torn_tail`; a malformed line elsewhere raises FileFormatError naming the file and line."""
+    A malformed or unterminated last line (a writer killed mid-line), or one that `check` refuses
+    (it raises ValueError saying why), is removed from the file when `drop_torn_tail`; such a line
+    elsewhere raises FileFormatError naming the file and line."""
     from manidp.errors import FileFormatError
 
     path = Path(path)
@@ -99,7 +105,10 @@ def read_jsonl(path: str | os.PathLike, what: str, drop_torn_tail: bool = True) 
         try:
             if not line.endswith("\n"):
                 raise ValueError("unterminated line")
-            rows.append(json.loads(line, parse_constant=_refuse_constant))
+            row = json.loads(line, parse_constant=_refuse_constant)
+            if check is not None:
+                check(row)
+            rows.append(row)
         except ValueError as err:
             if i == len(lines) - 1 and drop_torn_tail:
                 rewrite_lines(path, lines[:-1])
