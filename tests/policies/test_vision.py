@@ -3,7 +3,13 @@ import torch
 from torch import nn
 
 from manidp.errors import InvalidInputError, ShapeError
-from manidp.policies.diffusion.vision import CameraEncoder, RandomCrop, ResNet18GN, SpatialSoftmax
+from manidp.policies.diffusion.vision import (
+    CameraEncoder,
+    RandomCrop,
+    ResNet18GN,
+    SpatialSoftmax,
+    fit_images,
+)
 
 H, W = 48, 64
 TINY = dict(image_size=(H, W), crop_fraction=0.9, num_keypoints=4, width=16, feature_dim=8)
@@ -198,10 +204,10 @@ def test_state_dict_round_trip():
 @pytest.mark.parametrize(
     ("images", "pattern"),
     [
-        (torch.zeros(2, H, W + 1, 3, dtype=torch.uint8), rf"'wrist'.*\(\*batch, {H}, {W}, 3\)"),
-        (torch.zeros(2, W, H, 3, dtype=torch.uint8), rf"'wrist'.*\(\*batch, {H}, {W}, 3\)"),
+        (torch.zeros(2, H, W, 4, dtype=torch.uint8), r"'wrist'.*\(\*batch, H, W, 3\)"),
+        (torch.zeros(2, 0, W, 3, dtype=torch.uint8), r"'wrist'.*H, W >= 1"),
         (torch.zeros(H, W, 3, dtype=torch.uint8), r"'wrist'.*got \(48, 64, 3\)"),
-        (torch.zeros(2, H, W, 3), rf"'wrist'.*\(\*batch, 3, {H}, {W}\)"),  # float must be channels-first
+        (torch.zeros(2, H, W, 3), r"'wrist'.*\(\*batch, 3, H, W\)"),  # float must be channels-first
         (torch.zeros(2, 3, H, W, dtype=torch.int32), r"'wrist'.*dtype"),
         (torch.zeros(3, H, W, 3, dtype=torch.uint8), r"'wrist'.*batch shape"),
     ],
@@ -222,3 +228,57 @@ def test_missing_camera_and_bad_values():
         CameraEncoder(("top", "top"), **TINY)
     with pytest.raises(InvalidInputError):
         CameraEncoder(("cam.top",), **TINY)
+
+
+# ---------------------------------------------------------------- frames of any recorded size
+def test_fit_images_same_size_is_untouched_and_constant_stays_constant():
+    x = torch.rand(2, 3, 24, 32)
+    assert fit_images(x, (24, 32)) is x
+    grey = torch.full((1, 3, 480, 640), 0.25)
+    for mode in ("crop", "stretch"):
+        out = fit_images(grey, (240, 320), mode)
+        assert out.shape == (1, 3, 240, 320) and torch.allclose(out, grey[..., :240, :320], atol=1e-6)
+
+
+def test_fit_images_crop_keeps_the_aspect_stretch_keeps_the_field_of_view():
+    """A 480 x 720 frame (wider than 3:4) whose outer 40 columns each side are white: "crop" cuts
+    them (the centred 480 x 640 window, then halved), "stretch" keeps them at the edges."""
+    wide = torch.zeros(1, 3, 480, 720)
+    wide[..., :40], wide[..., -40:] = 1.0, 1.0
+    cropped, stretched = fit_images(wide, (240, 320), "crop"), fit_images(wide, (240, 320), "stretch")
+    assert cropped.shape == stretched.shape == (1, 3, 240, 320)
+    assert cropped.max() == 0.0 and stretched[..., 0].min() > 0.9 and stretched[..., 160].max() == 0.0
+    tall = torch.zeros(1, 3, 600, 640)
+    tall[..., :60, :], tall[..., -60:, :] = 1.0, 1.0  # the rows "crop" cuts from a taller frame
+    assert fit_images(tall, (240, 320), "crop").max() == 0.0
+
+
+def test_fit_images_antialiases_when_downscaling():
+    """A one-pixel checkerboard shrunk 4.8x is a flat mid-grey, not an aliased pattern."""
+    board = ((torch.arange(480)[:, None] + torch.arange(640)[None]) % 2).float().expand(1, 3, 480, 640)
+    out = fit_images(board, (100, 133), "stretch")
+    assert out.shape == (1, 3, 100, 133) and (out - 0.5).abs().max() < 0.05
+    assert 0.0 <= out.min() and out.max() <= 1.0
+
+
+def test_encoder_takes_any_recorded_size_through_the_one_transform():
+    """The encoder's features of 480 x 640 frames are those of the frames resized by `fit_images`
+    (the same function whatever calls the encoder: training, evaluation, serving); cameras of
+    different sizes mix; uint8 and float frames of one size agree."""
+    enc = _encoder().eval()
+    g = torch.Generator().manual_seed(1)
+    big = torch.randint(0, 256, (2, 480, 640, 3), generator=g, dtype=torch.uint8)
+    small = fit_images(big.permute(0, 3, 1, 2).float() / 255.0, (H, W))
+    with torch.no_grad():
+        a = enc({"top": big, "wrist": _uint8(2)})
+        b = enc({"top": small, "wrist": _uint8(2)})
+        c = enc({"top": big.permute(0, 3, 1, 2).float() / 255.0, "wrist": _uint8(2)})
+    assert a.shape == (2, enc.output_dim)
+    torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(a, c, atol=1e-5, rtol=1e-5)
+    stretch = _encoder(resize="stretch").eval()
+    with torch.no_grad():
+        wide = torch.randint(0, 256, (1, 480, 720, 3), generator=g, dtype=torch.uint8)
+        assert stretch({"top": wide, "wrist": _uint8(1)}).shape == (1, stretch.output_dim)
+    with pytest.raises(InvalidInputError, match="resize mode"):
+        CameraEncoder(("top",), **{**TINY, "resize": "pad"})

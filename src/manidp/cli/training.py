@@ -17,6 +17,20 @@ from manidp.cli.args import (
 from manidp.errors import InvalidInputError
 
 
+def image_size(text: str) -> tuple[int, int]:
+    """'240,320' -> (240, 320): the height and width in pixels, two positive integers."""
+    parts = text.split(",")
+    try:
+        values = tuple(int(v) for v in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 2 or min(values) < 1:
+        raise argparse.ArgumentTypeError(
+            f"expected the height and width in pixels, two positive integers H,W (e.g. 240,320), got {text!r}"
+        )
+    return values[0], values[1]
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     if args.threads is not None:
         from manidp.utils.threads import limit_threads
@@ -33,6 +47,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
         overrides["down_dims"] = tuple(args.down_dims)
     if args.cameras:
         overrides["cameras"] = tuple(args.cameras)
+    elif args.image_size is not None or args.image_resize is not None:
+        flag = "--image-size" if args.image_size is not None else "--image-resize"
+        raise InvalidInputError(f"{flag} sets how camera frames are resized: name the cameras with --cameras")
+    if args.image_size is not None:
+        overrides["image_size"] = args.image_size
+    if args.image_resize is not None:
+        overrides["image_resize"] = args.image_resize
     if args.policy == "act" and args.lr is not None:
         overrides["optimizer_lr"] = args.lr  # ACT's own optimiser preset takes the peak rate
     cfg = TrainConfig(
@@ -172,6 +193,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         nargs="+",
         default=None,
         help="cameras the policy sees (ResNet-18 encoders; default none)",
+    )
+    p.add_argument(
+        "--image-size",
+        type=image_size,
+        default=None,
+        metavar="H,W",
+        help="with --cameras: the encoders' input in pixels; recorded frames of any size are resized to it "
+        "at training, evaluation and serving alike, and the size is saved with the policy (default 240,320: "
+        "ALOHA's 480x640 frames halved)",
+    )
+    p.add_argument(
+        "--image-resize",
+        choices=["crop", "stretch"],
+        default=None,
+        help="with --cameras: crop (default) cuts the centred window of H,W's aspect ratio, then resizes "
+        "it; stretch resizes the whole frame (distorted where the aspects differ)",
     )
     p.add_argument("--steps", type=positive_int, default=2000, help="optimisation steps (default 2000)")
     p.add_argument(

@@ -49,8 +49,10 @@ class ACTConfig:
     kl_weight: float = 10.0
     # cameras (optional): the diffusion policy's ResNet-18 (GroupNorm) + spatial-softmax encoder,
     # one token per camera
+    # (frames of any size brought to image_size as there: see DiffusionConfig)
     cameras: tuple[str, ...] = ()
     image_size: tuple[int, int] = (240, 320)
+    image_resize: str = "crop"
     crop_fraction: float = 0.9
     vision_width: int = 64
     vision_keypoints: int = 32

@@ -138,6 +138,7 @@ class ACTModel(nn.Module):
                 c.cameras,
                 image_size=c.image_size,
                 crop_fraction=c.crop_fraction,
+                resize=c.image_resize,
                 num_keypoints=c.vision_keypoints,
                 width=c.vision_width,
                 feature_dim=c.vision_feature_dim,

@@ -26,9 +26,16 @@ class DiffusionConfig:
     beta_schedule: str = "squaredcos_cap_v2"
     prediction_type: str = "epsilon"
     clip_sample: bool = True
-    # cameras (optional): one ResNet-18 (GroupNorm) + spatial-softmax encoder per camera
+    # cameras (optional): one ResNet-18 (GroupNorm) + spatial-softmax encoder per camera. Frames of
+    # any recorded size are brought to image_size (H, W) pixels inside the encoder
+    # (`vision.fit_images`, at training, evaluation and serving alike): image_resize "crop" cuts the
+    # centred window of image_size's aspect and resizes it (antialiased bilinear), "stretch" resizes
+    # the whole frame. 240 x 320 by default: ALOHA's 480 x 640 frames halved (the same aspect, no
+    # crop), the size the simulation renders; configs saved before image_resize existed load with
+    # "crop", which leaves frames of image_size (all such policies accepted) unchanged.
     cameras: tuple[str, ...] = ()
     image_size: tuple[int, int] = (240, 320)
+    image_resize: str = "crop"
     crop_fraction: float = 0.9
     vision_width: int = 64
     vision_keypoints: int = 32

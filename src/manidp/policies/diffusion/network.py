@@ -34,6 +34,7 @@ class NoisePredictor(ConditionalUnet1D):
                 config.cameras,
                 image_size=config.image_size,
                 crop_fraction=config.crop_fraction,
+                resize=config.image_resize,
                 num_keypoints=config.vision_keypoints,
                 width=config.vision_width,
                 feature_dim=config.vision_feature_dim,

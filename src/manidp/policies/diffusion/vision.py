@@ -1,14 +1,23 @@
 """Camera observation encoder of the diffusion policy (Chi et al.), written with plain `torch.nn`.
 
-Per camera: random crop (training) or centre crop (evaluation) -> ImageNet normalisation ->
-ResNet-18 with GroupNorm instead of BatchNorm (no global pooling, no fc) -> spatial-softmax
-keypoints -> Linear. Each camera has its own weights; the features of all cameras are concatenated.
+Per camera: `fit_images` to the configured ``image_size`` -> random crop (training) or centre
+crop (evaluation) -> ImageNet normalisation -> ResNet-18 with GroupNorm instead of BatchNorm (no
+global pooling, no fc) -> spatial-softmax keypoints -> Linear. Each camera has its own weights; the
+features of all cameras are concatenated.
+
+Images of any recorded size are accepted: `fit_images` brings them to ``image_size`` here, inside
+the encoder, so training, evaluation and serving go through the same transform and cannot differ.
+Resize ``"crop"`` (the default) first cuts the largest centred window with the aspect ratio of
+``image_size`` (nothing when the aspects agree, e.g. ALOHA's 480 x 640 frames for 240 x 320), then
+resizes it bilinearly with antialiasing; ``"stretch"`` resizes the whole frame, distorting it when
+the aspects differ. Frames already of ``image_size`` pass unchanged.
 
 Shapes and units:
 
-- Images: uint8 ``(*batch, H, W, 3)`` (channels last, values 0..255) or float ``(*batch, 3, H, W)``
-  (channels first, values in [0, 1]); ``(H, W)`` is the configured ``image_size`` in pixels and
-  ``*batch`` is one or more leading dimensions (e.g. ``(B,)`` or ``(B, n_obs_steps)``).
+- Images: uint8 ``(*batch, H0, W0, 3)`` (channels last, values 0..255) or float
+  ``(*batch, 3, H0, W0)`` (channels first, values in [0, 1]), of any size ``(H0, W0)`` in pixels;
+  ``*batch`` is one or more leading dimensions (e.g. ``(B,)`` or ``(B, n_obs_steps)``). The
+  networks see ``image_size = (H, W)`` after `fit_images`.
 - Crop: ``(round(f * H), round(f * W))`` pixels for ``crop_fraction`` f, one offset per image.
 - `ResNet18GN`: ``(N, C, h, w) -> (N, 8 * width, ceil(h / 32), ceil(w / 32))``.
 - `SpatialSoftmax`: ``(N, C, h, w) -> (N, 2K)``, the expected ``(x, y)`` of each of the K keypoint
@@ -26,12 +35,46 @@ from collections.abc import Mapping
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from manidp.errors import InvalidInputError, ShapeError
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 GROUP_SIZE = 16  # channels per GroupNorm group, as Chi et al. (num_groups = channels // 16)
+RESIZE_MODES = ("crop", "stretch")
+
+
+def fit_images(images: torch.Tensor, size: tuple[int, int], mode: str = "crop") -> torch.Tensor:
+    """Float images (N, 3, H0, W0) in [0, 1] -> (N, 3, H, W) for ``size = (H, W)`` pixels, in [0, 1].
+
+    ``mode`` "crop": the largest centred window with the aspect ratio of ``size`` (rows or columns
+    cut evenly from both sides), then a bilinear resize with antialiasing; "stretch": the resize of
+    the whole frame. Images already of ``size`` are returned as they are (the same tensor).
+    """
+    if mode not in RESIZE_MODES:
+        raise InvalidInputError(f"image resize mode must be one of {list(RESIZE_MODES)}, got {mode!r}")
+    if images.ndim != 4 or images.shape[1] != 3 or min(images.shape[-2:]) < 1:
+        raise ShapeError(f"fit_images expects images (N, 3, H, W) with H, W >= 1, got {tuple(images.shape)}")
+    h, w = int(size[0]), int(size[1])
+    h0, w0 = images.shape[-2:]
+    if (h0, w0) == (h, w):
+        return images
+    x = images
+    if mode == "crop":
+        if h0 * w > w0 * h:  # taller than the target aspect: cut rows
+            ch = max(1, round(w0 * h / w))
+            top = (h0 - ch) // 2
+            x = x[:, :, top : top + ch, :]
+        elif h0 * w < w0 * h:  # wider: cut columns
+            cw = max(1, round(h0 * w / h))
+            left = (w0 - cw) // 2
+            x = x[:, :, :, left : left + cw]
+    if tuple(x.shape[-2:]) == (h, w):
+        return x
+    # antialias=True low-pass filters when downscaling (no aliasing); the triangle filter's weights
+    # are non-negative, so the values stay in [0, 1] up to rounding, which the clamp removes
+    return F.interpolate(x, size=(h, w), mode="bilinear", align_corners=False, antialias=True).clamp(0.0, 1.0)
 
 
 def group_norm(channels: int) -> nn.GroupNorm:
@@ -210,8 +253,9 @@ class CameraFeatures(nn.Module):
 class CameraEncoder(nn.Module):
     """Features of the camera images of one observation: {camera: images} -> (*batch, output_dim).
 
-    ``images[camera]`` is uint8 ``(*batch, H, W, 3)`` or float ``(*batch, 3, H, W)`` in [0, 1] with
-    ``(H, W) = image_size``; keys that are not cameras of this encoder are ignored. Each camera has
+    ``images[camera]`` is uint8 ``(*batch, H0, W0, 3)`` or float ``(*batch, 3, H0, W0)`` in [0, 1]
+    of any size, brought to ``image_size`` by `fit_images` with ``resize`` ("crop" or "stretch");
+    cameras may differ in size; keys that are not cameras of this encoder are ignored. Each camera has
     its own `ResNet18GN`, `SpatialSoftmax` (``num_keypoints``) and Linear to ``feature_dim``
     features; the cameras' features are concatenated in the order of ``cameras``. ``.train()``
     crops at random (one offset per image, from ``generator`` when given), ``.eval()`` at the centre.
@@ -225,6 +269,7 @@ class CameraEncoder(nn.Module):
         num_keypoints: int = 32,
         width: int = 64,
         feature_dim: int = 64,
+        resize: str = "crop",
     ) -> None:
         super().__init__()
         cameras = tuple(cameras)
@@ -237,10 +282,13 @@ class CameraEncoder(nn.Module):
                 raise InvalidInputError(f"camera names must be non-empty strings without '.', got {name!r}")
         if len(image_size) != 2 or min(image_size) < 1:
             raise InvalidInputError(f"image_size must be (H, W) with positive sizes, got {image_size}")
+        if resize not in RESIZE_MODES:
+            raise InvalidInputError(f"image resize mode must be one of {list(RESIZE_MODES)}, got {resize!r}")
         if feature_dim < 1:
             raise InvalidInputError(f"feature_dim must be >= 1, got {feature_dim}")
         self.cameras = cameras
         self.image_size = (int(image_size[0]), int(image_size[1]))
+        self.resize = resize
         self.feature_dim = feature_dim
         self.crop = RandomCrop(crop_fraction)
         self.nets = nn.ModuleDict({c: CameraFeatures(num_keypoints, width, feature_dim) for c in cameras})
@@ -257,27 +305,27 @@ class CameraEncoder(nn.Module):
         return self.crop.crop_size(*self.image_size)
 
     def _to_float(self, camera: str, images: torch.Tensor) -> tuple[torch.Tensor, tuple[int, ...]]:
-        """Checked images of one camera as float (N, 3, H, W) in [0, 1], and the leading batch shape."""
-        h, w = self.image_size
+        """Checked images of one camera as float (N, 3, H, W) in [0, 1] at ``image_size`` (through
+        `fit_images`), and the leading batch shape."""
         if not isinstance(images, torch.Tensor):
             raise ShapeError(f"camera {camera!r}: expected a torch.Tensor of images, got {type(images)}")
         dtype = self.mean.dtype
         if images.dtype == torch.uint8:
-            if images.ndim < 4 or tuple(images.shape[-3:]) != (h, w, 3):
+            if images.ndim < 4 or images.shape[-1] != 3 or min(images.shape[-3:-1]) < 1:
                 raise ShapeError(
-                    f"camera {camera!r}: uint8 images must be (*batch, {h}, {w}, 3), "
+                    f"camera {camera!r}: uint8 images must be (*batch, H, W, 3) with H, W >= 1, "
                     f"got {tuple(images.shape)}"
                 )
-            batch = tuple(images.shape[:-3])
-            x = images.reshape(-1, h, w, 3).permute(0, 3, 1, 2).to(dtype) / 255.0
+            batch, (h0, w0) = tuple(images.shape[:-3]), tuple(images.shape[-3:-1])
+            x = images.reshape(-1, h0, w0, 3).permute(0, 3, 1, 2).to(dtype) / 255.0
         elif images.is_floating_point():
-            if images.ndim < 4 or tuple(images.shape[-3:]) != (3, h, w):
+            if images.ndim < 4 or images.shape[-3] != 3 or min(images.shape[-2:]) < 1:
                 raise ShapeError(
-                    f"camera {camera!r}: float images must be (*batch, 3, {h}, {w}) in [0, 1], "
+                    f"camera {camera!r}: float images must be (*batch, 3, H, W) in [0, 1] with H, W >= 1, "
                     f"got {tuple(images.shape)}"
                 )
-            batch = tuple(images.shape[:-3])
-            x = images.reshape(-1, 3, h, w).to(dtype)
+            batch, (h0, w0) = tuple(images.shape[:-3]), tuple(images.shape[-2:])
+            x = images.reshape(-1, 3, h0, w0).to(dtype)
             if x.numel() and not (torch.isfinite(x).all() and x.min() >= -1e-3 and x.max() <= 1 + 1e-3):
                 raise InvalidInputError(
                     f"camera {camera!r}: float images must be finite and in [0, 1], "
@@ -285,10 +333,12 @@ class CameraEncoder(nn.Module):
                 )
         else:
             raise ShapeError(
-                f"camera {camera!r}: images must be uint8 (*batch, {h}, {w}, 3) or float "
-                f"(*batch, 3, {h}, {w}), got dtype {images.dtype}"
+                f"camera {camera!r}: images must be uint8 (*batch, H, W, 3) or float "
+                f"(*batch, 3, H, W), got dtype {images.dtype}"
             )
-        return x, batch
+        if x.shape[0] == 0:
+            return x.new_zeros((0, 3, *self.image_size)), batch
+        return fit_images(x, self.image_size, self.resize), batch
 
     def forward(
         self, images: Mapping[str, torch.Tensor], generator: torch.Generator | None = None
