@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from manidp.cli.args import (
@@ -45,6 +46,12 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
             raise InvalidInputError(f"--index {args.index}: {args.data} holds {len(episodes)} episodes")
         e = episodes[args.index]
         summary = analyze_trajectory(e.qpos, e.fps, args.out, cfg, f"{args.data} episode {args.index}")
+    if not args.direction:  # recordings name no task: the TCI is along assumed directions
+        print(
+            "no --direction given: TCI along x, y and z, speed mattering (the default; name the "
+            "task's directions with --direction X,Y,Z[:KIND])",
+            file=sys.stderr,
+        )
     print(json.dumps(summary, indent=2))
     print(f"wrote {args.out}/bme.csv, analysis.json, ellipsoids.png, eigenvalues.png")
     return 0

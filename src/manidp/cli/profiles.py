@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +81,8 @@ def _fit_bme_from_episodes(args: argparse.Namespace) -> int:
         args.source, args.shift, args.format,
     )  # fmt: skip
     model.save(args.out)
+    if args.select is None and not args.episodes:
+        print(summary["selection"], file=sys.stderr)  # which default applied (no TCI: all episodes)
     summary = {"model": str(args.out), **summary}
     if args.plot:
         from manidp.viz import plot_eigenvalue_profiles
@@ -179,8 +182,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--select",
-        default="best-tci:5",
-        help="with --data: best-tci:K (default best-tci:5, as the paper's five), first:K or all",
+        default=None,
+        help="with --data: best-tci:K, first:K or all (default: best-tci:5, the paper's five most "
+        "task-compatible, when every episode carries /observations/tci as simulated demonstrations do; "
+        "all episodes when none does, as real ALOHA / X-Trainer / LeRobot recordings: TCI needs the "
+        "task's directions and demands, which the data does not name)",
     )
     p.add_argument("--episodes", nargs="+", default=None, help="with --data: these episode files instead")
     p.add_argument(

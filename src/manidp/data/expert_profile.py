@@ -1,9 +1,15 @@
 """The expert manipulability profile from recorded episodes (`manidp fit-bme --data`).
 
 The paper learns the profile from five demonstrations; by default we take the five episodes with
-the highest mean TCI (the most task-compatible postures). Each episode contributes its BMEs (BAM or
-BRM) at times t = step / fps seconds; an SPD-GMM is fitted to all (t, BME) pairs and regressed over
-time.
+the highest mean TCI (the most task-compatible postures) where every episode carries its TCI
+(/observations/tci, as the simulator's demonstrations do). Recordings of real robots (ALOHA /
+X-Trainer HDF5, LeRobot) carry none, and it cannot be computed from them honestly: TCI rates a
+posture against the task's directions and whether force or speed matters along each (the capacity
+TCI also against the task's demands), which the data does not name; any directions assumed here
+would rank the demonstrations by an invented task. So without TCI the default takes all episodes:
+with nothing to prefer one demonstration over another, all of them give the profile of the
+operators' postures with the least variance. Each episode contributes its BMEs (BAM or BRM) at
+times t = step / fps seconds; an SPD-GMM is fitted to all (t, BME) pairs and regressed over time.
 
 Which configurations the BMEs describe (`source`):
 - "actions": the joint values of /action (the commanded servo setpoints), with the named robot's
@@ -51,6 +57,8 @@ significant (exact McNemar p = 0.25 and 1.0): the actions' profile is kept becau
 the quantity the guidance evaluates and did no worse. See benchmarks/guidance_target_eval.py.
 """
 DEFAULT_SHIFT = 0
+DEFAULT_SELECT = "best-tci:5"
+"""The selection when none is given and every episode carries TCI; without TCI in any, "all"."""
 
 
 @dataclass
@@ -66,6 +74,7 @@ class ProfileDemos:
     source: str = "qpos"
     shift: int = 0
     objective: str = "bme"
+    selection: str = ""  # how the episodes were chosen, in words (for the summary and the CLI)
 
     def flat(self) -> tuple[np.ndarray, np.ndarray]:
         return np.concatenate(self.t), np.concatenate(self.bme)
@@ -121,6 +130,23 @@ def _episode_reader(
     return names, read
 
 
+def default_selection(files: list[Path], tci: list[float | None]) -> tuple[str, str]:
+    """(rule, description) when no selection is given: DEFAULT_SELECT where every episode carries
+    TCI, "all" where none does (real recordings; see the module docstring); FileFormatError when
+    only some do (a folder mixing two sources)."""
+    missing = [files[i].name for i, v in enumerate(tci) if v is None]
+    if not missing:
+        k = min(int(DEFAULT_SELECT.partition(":")[2]), len(files))
+        return DEFAULT_SELECT, f"{DEFAULT_SELECT}: the {k} of {len(files)} episodes with the highest mean TCI"
+    if len(missing) == len(files):
+        return "all", f"no TCI in the data: using all {len(files)} episodes"
+    raise FileFormatError(
+        f"{len(missing)} of {len(files)} episodes carry no /observations/tci (e.g. {missing[:3]}) and the "
+        f"others do; the default ({DEFAULT_SELECT} with TCI, all without) needs one or the other: pass "
+        "--select all, --select first:K or --episodes"
+    )
+
+
 def select_episodes(files: list[Path], select: str, tci: list[float | None]) -> list[int]:
     """Indices into `files` for a selection rule: "best-tci:K", "first:K" or "all"."""
     rule, _, count = select.partition(":")
@@ -135,7 +161,7 @@ def select_episodes(files: list[Path], select: str, tci: list[float | None]) -> 
     if missing:
         raise FileFormatError(
             f"best-tci selection needs /observations/tci in every episode; {missing[:3]} lack it "
-            "(use --select first:K or --episodes)"
+            "(use --select all, --select first:K or --episodes)"
         )
     order = np.argsort(-np.asarray(tci, dtype=np.float64), kind="stable")
     return sorted(int(i) for i in order[:k])
@@ -145,7 +171,7 @@ def load_profile_demos(
     folder: str | Path,
     robot: str | None = None,
     kind: str = "bam",
-    select: str = "best-tci:5",
+    select: str | None = None,
     episodes: list[str] | None = None,
     source: str | None = None,
     shift: int | None = None,
@@ -154,13 +180,15 @@ def load_profile_demos(
 ) -> ProfileDemos:
     """Read and select the demonstrations. `folder` holds native episodes, ALOHA / X-Trainer
     recordings or a LeRobot dataset (`format` "hdf5" / "lerobot", default detected); recordings at
-    another rate than 10 Hz are brought to it first. `episodes` (file names or stems in `folder`) overrides
-    `select`. `source` "actions" computes the BMEs (kind "bam" or "brm") of /action with `robot`
-    (required); "qpos" those of /observations/qpos with `robot`, or without it reads the files'
-    /observations/bme. `shift` N >= 0 puts the BME of step i + N at time i / fps. None takes
-    DEFAULT_SOURCE / DEFAULT_SHIFT; without `robot` the only BMEs there are the stored ones (of
-    qpos), so source None then means "qpos". `objective` "torque_bme" computes the torque-aware
-    ellipsoids instead (with `robot`, required)."""
+    another rate than 10 Hz are brought to it first. `select` "best-tci:K", "first:K" or "all";
+    None: `default_selection` (best-tci:5 with TCI in every episode, all episodes without any).
+    `episodes` (file names or stems in `folder`) overrides `select`. `source` "actions" computes
+    the BMEs (kind "bam" or "brm") of /action with `robot` (required); "qpos" those of
+    /observations/qpos with `robot`, or without it reads the files' /observations/bme. `shift`
+    N >= 0 puts the BME of step i + N at time i / fps. None takes DEFAULT_SOURCE / DEFAULT_SHIFT;
+    without `robot` the only BMEs there are the stored ones (of qpos), so source None then means
+    "qpos". `objective` "torque_bme" computes the torque-aware ellipsoids instead (with `robot`,
+    required)."""
     if kind not in ("bam", "brm"):
         raise InvalidInputError(f"kind must be 'bam' or 'brm', got {kind!r}")
     if objective not in OBJECTIVES:
@@ -191,9 +219,15 @@ def load_profile_demos(
             raise InvalidInputError(f"episodes {unknown} are not in {folder}")
         rows = [read(by_name[e]) for e in episodes]
         chosen = [files[by_name[e]] for e in episodes]
+        selection = f"the {len(episodes)} episodes named"
     else:
         rows_all = [read(i) for i in range(len(files))]
-        idx = select_episodes(files, select, [None if r[2] is None else float(r[2].mean()) for r in rows_all])
+        mean_tci = [None if r[2] is None else float(r[2].mean()) for r in rows_all]
+        if select is None:
+            select, selection = default_selection(files, mean_tci)
+        else:
+            selection = select
+        idx = select_episodes(files, select, mean_tci)
         rows, chosen = [rows_all[i] for i in idx], [files[i] for i in idx]
     arm = DualArm.named(robot) if robot is not None else None
     t, bme, tci = [], [], []
@@ -212,7 +246,7 @@ def load_profile_demos(
         t.append(np.arange(len(stored)) / fps)
         bme.append(stored)
         tci.append(None if tci_steps is None else float(tci_steps.mean()))
-    return ProfileDemos(chosen, t, bme, tci, robot, kind, source, shift, objective)
+    return ProfileDemos(chosen, t, bme, tci, robot, kind, source, shift, objective, selection)
 
 
 def fit_expert_profile(demos: ProfileDemos, n_components: int = 5, reg: float = 1e-4) -> SPDGMM:
@@ -242,7 +276,7 @@ def fit_profile_from_episodes(
     folder: str | Path,
     robot: str | None = None,
     kind: str = "bam",
-    select: str = "best-tci:5",
+    select: str | None = None,
     episodes: list[str] | None = None,
     n_components: int = 5,
     reg: float = 1e-4,
@@ -253,7 +287,7 @@ def fit_profile_from_episodes(
 ) -> tuple[SPDGMM, ProfileDemos, dict]:
     """Select the demonstrations of `folder`, fit the expert profile and score its reproduction
     (`manidp fit-bme --data`, `manidp bench`): (model, demos, summary) with the summary naming
-    the episodes, their mean TCI, the sample count, the EM iterations and the MRA per
+    the selection, the episodes, their mean TCI, the sample count, the EM iterations and the MRA per
     demonstration (mean and population std)."""
     demos = load_profile_demos(folder, robot, kind, select, episodes, source, shift, format, objective)
     model = fit_expert_profile(demos, n_components, reg)
@@ -264,6 +298,7 @@ def fit_profile_from_episodes(
         "source": demos.source,
         "shift": demos.shift,
         "objective": objective,
+        "selection": demos.selection,
         "episodes": [f.name for f in demos.files],
         "mean_tci": demos.mean_tci,
         "n_samples": int(sum(len(t) for t in demos.t)),
