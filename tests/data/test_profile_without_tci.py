@@ -133,3 +133,22 @@ def test_analyze_one_recording_file(real, tmp_path, capsys):
     rc, _, stderr = run(["analyze", real[0] / "episode_0.hdf5", "--out", tmp_path / "an"], capsys)
     assert rc == 0, stderr
     assert json.loads((tmp_path / "an" / "analysis.json").read_text())["steps"] == 60
+
+
+def test_fit_bme_profiles_the_torque_aware_ellipsoid_on_request(real, tmp_path, capsys):
+    """--objective torque_bme fits J T^-2 J^T-type ellipsoids (joints weighted by their torque
+    limits), named in the metadata, and differs from the plain BME's profile; without the robot it
+    is refused in one line."""
+    data = real[0]
+    plain, torque = tmp_path / "plain.json", tmp_path / "torque.json"
+    assert run(["fit-bme", "--data", data, "--robot", "aloha", "--out", plain], capsys)[0] == 0
+    argv = ["fit-bme", "--data", data, "--robot", "aloha", "--objective", "torque_bme", "--out", torque]
+    assert run(argv, capsys)[0] == 0
+    a, b = SPDGMM.load(plain), SPDGMM.load(torque)
+    assert a.metadata["objective"] == "bme" and b.metadata["objective"] == "torque_bme"
+    t = np.linspace(0.0, 1.0, 5)
+    assert not torch.allclose(a.regress(t)[0], b.regress(t)[0])
+    rc, _, err = run(
+        ["fit-bme", "--data", data, "--objective", "torque_bme", "--out", tmp_path / "x.json"], capsys
+    )
+    assert rc != 0 and "pass robot=" in err and err.count("\n") == 1

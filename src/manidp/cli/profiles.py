@@ -78,7 +78,7 @@ def _fit_bme_from_episodes(args: argparse.Namespace) -> int:
         raise ManidpError("--data fits the SPD-GMR expert profile; --method euclidean needs --npz")
     model, demos, summary = fit_profile_from_episodes(
         args.data, args.robot, args.kind, args.select, args.episodes, args.components, args.reg,
-        args.source, args.shift, args.format,
+        args.source, args.shift, args.format, args.objective,
     )  # fmt: skip
     model.save(args.out)
     if args.select is None and not args.episodes:
@@ -189,6 +189,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "task's directions and demands, which the data does not name)",
     )
     p.add_argument("--episodes", nargs="+", default=None, help="with --data: these episode files instead")
+    p.add_argument(
+        "--objective",
+        default="bme",
+        choices=["bme", "torque_bme"],
+        help="with --data and --robot: the ellipsoid to profile: bme (default) or torque_bme, the "
+        "torque-aware one that ManiDP's guidance with objective torque_bme compares",
+    )
     p.add_argument(
         "--method",
         default="spd",

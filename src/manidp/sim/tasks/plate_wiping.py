@@ -4,8 +4,9 @@ wipes a dirt strip on it.
 The plate (its face vertical, 0.30 x 0.20 m) stands on its bottom edge on the table with a 0.24 m
 handle sticking out toward the left arm, the handle's far end resting on a short leg: one free
 body (nothing is attached to a hand at reset), placed per episode over +-6 cm in x and +-10 cm in
-y with a yaw of +-25 deg about its centre (the handle's end then moves over about 12 x 40 cm). The left gripper approaches the handle's end level and along the
-handle's axis, touches the end with its palm pad and closes: only then does the grasp
+y with a yaw of +-25 deg about its centre (the handle's end then moves over about 12 x 40 cm).
+The left gripper approaches the handle's end level and along the handle's axis, touches the end
+with its palm pad and closes: only then does the grasp
 (`WeldGrasp`) engage. It lifts the plate 0.20 m to a holding pose taken from where it grasped (x, y
 drawn 30 % toward a nominal point, the gripper turned to point away from the arm's first joint),
 and holds it against the press with a reaction force in its servo setpoints. The expert's IK for
@@ -41,8 +42,8 @@ Measured on tuning seeds (operator style): compatible at the hardest threshold 3
 7 of 20 seeds, since the palm still met the handle's end. The placement was widened to the present
 range and rechecked on tuning seeds only: the mean of 10 demonstrations (61000-61009) cleans on
 1/20 (61500-61519, 5/20 with the old range), single ones on other seeds 0/20, compatible 20/20
-and incompatible 5/20 (62000-62019); it was then revalidated on fresh seeds (`seed_offset`). An expert episode costs ~3-4 s of CPU on a loaded machine
-(half of it MuJoCo's own step).
+and incompatible 5/20 (62000-62019); it was then revalidated on fresh seeds (`seed_offset`).
+An expert episode costs ~3-4 s of CPU on a loaded machine (half of it MuJoCo's own step).
 The held plate is loaded by the press's moment about the grasp, so the strip is short along the
 face (strokes +-4.5 cm) and the face slippery (friction 0.1): the left wrist then holds.
 """
