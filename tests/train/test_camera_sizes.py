@@ -70,7 +70,7 @@ def test_train_on_480x640_frames_saves_loads_and_acts(recordings, tmp_path, poli
 
 
 def test_served_policy_takes_full_size_frames(recordings, tmp_path):
-    from manidp.client import PolicyClient
+    from manidp.client import PolicyClient, PolicyServerError
     from manidp.deploy.server import PolicyServer, ServerConfig
     from manidp.policies.safety import SafetyLimits
 
@@ -96,6 +96,13 @@ def test_served_policy_takes_full_size_frames(recordings, tmp_path):
             client.reset(seed=0)
             obs = _obs(FRAME)
             remote = client.act({"qpos": obs["qpos"], "object_state": np.zeros(0), "images": obs["images"]})
+            # a camera whose frame size changes within the episode: a one-line user error, no crash
+            other = _obs((720, 1280))
+            with pytest.raises(PolicyServerError, match="images/cam_high is") as err:
+                client.act({"qpos": obs["qpos"], "object_state": np.zeros(0), "images": other["images"]})
+            assert "internal" not in str(err.value) and "\n" not in str(err.value)
+            again = client.act({"qpos": obs["qpos"], "object_state": np.zeros(0), "images": obs["images"]})
+            assert np.isfinite(again).all()
     finally:
         server.stop()
         thread.join(5)

@@ -157,6 +157,13 @@ class DiffusionPolicy(nn.Module):
     def select_action(self, obs: dict[str, Any], generator: torch.Generator | None = None) -> np.ndarray:
         """One action (14,) for the current observation; a new chunk is sampled every n_action_steps."""
         feats = self.observation_features(obs)
+        for cam in self.config.cameras if self._history else ():
+            before, now = self._history[-1][f"images/{cam}"].shape, feats[f"images/{cam}"].shape
+            if before != now:
+                raise ShapeError(
+                    f"obs images/{cam} is {now}, but this episode's earlier frames were {before}: a "
+                    "camera's frames keep one size within an episode (reset() starts another)"
+                )
         self._history.append(feats)
         while len(self._history) < self.config.n_obs_steps:
             self._history.appendleft(feats)  # edge padding at the episode start, as in training
