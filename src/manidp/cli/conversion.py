@@ -23,8 +23,9 @@ def _cmd_convert(args: argparse.Namespace) -> int:
     if args.fps is not None:
         episodes = [e.downsample(args.fps) for e in episodes]
     if args.to == "lerobot":
+        robot_type = args.robot or _robot_type(episodes)
         _replace_folder(
-            args.out, lambda new: write_lerobot_v3(episodes, new, task=args.task, robot_type=args.robot)
+            args.out, lambda new: write_lerobot_v3(episodes, new, task=args.task, robot_type=robot_type)
         )
     else:
 
@@ -68,11 +69,21 @@ def _replace_folder(out: Path, write: Callable[[Path], object]) -> None:
         shutil.rmtree(work, ignore_errors=True)
 
 
-def _write_native(e, path: Path) -> None:
-    """One recorded episode as a native HDF5 episode (qpos, qvel, action and what else it has)."""
-    from manidp.data.episodes import write_episode
+def _robot_type(episodes: list) -> str | None:
+    """The robot_type a LeRobot source names (the same for all its episodes), else None."""
+    named = {e.attrs.get("robot_type") for e in episodes} - {None, ""}
+    return named.pop() if len(named) == 1 else None
 
-    extra = {"/observations/object_state": e.object_state}
+
+def _write_native(e, path: Path) -> None:
+    """One recorded episode as a native HDF5 episode: qpos, action and what else it has, nothing
+    invented. /observations/qvel, which ALOHA's readers expect, is the recorded one or, where the
+    source had none, finite differences of qpos marked by the root attribute `qvel_derived`."""
+    from manidp.data.episodes import QVEL_DERIVED, write_episode
+
+    extra = {}
+    if e.object_state is not None and e.object_state.shape[1]:
+        extra["/observations/object_state"] = e.object_state
     if e.bme is not None:
         extra["/observations/bme"] = e.bme
     if e.effort is not None:
@@ -80,7 +91,8 @@ def _write_native(e, path: Path) -> None:
     for cam, frames in e.images.items():
         extra[f"/observations/images/{cam}"] = frames
     attrs = {k: v for k, v in e.attrs.items() if isinstance(v, str | int | float | bool)}
-    write_episode(path, e.qpos, qvel=e.qvel, action=e.action, fps=e.fps, attrs=attrs, extra=extra)
+    qvel = None if attrs.pop(QVEL_DERIVED, False) else e.qvel  # write_episode derives and marks it
+    write_episode(path, e.qpos, qvel=qvel, action=e.action, fps=e.fps, attrs=attrs, extra=extra)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -89,7 +101,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "convert",
         help="convert episodes between HDF5 (native / ALOHA) and LeRobot v3.0",
         description="Reads any format manidp reads (detected, or --format) and writes a LeRobot v3.0 "
-        "dataset (--to lerobot) or native HDF5 episodes (--to hdf5); state and action are lossless.",
+        "dataset (--to lerobot, laid out as lerobot 0.4 writes v3.0: float32 columns, per-episode stats, "
+        "quantiles) or native HDF5 episodes (--to hdf5). Through manidp's readers state and action are "
+        "bit-exact (the LeRobot copy keeps float64 values in meta/manidp_float64.parquet); LeRobot's "
+        "tools see float32. Nothing is invented: a qvel derived from qpos is marked (qvel_derived) in "
+        "HDF5 and left out of LeRobot.",
     )
     p.add_argument("--data", type=Path, required=True, help="folder of HDF5 episodes or a LeRobot dataset")
     p.add_argument(
@@ -100,7 +116,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--fps", type=positive_float, default=None, help="downsample to this rate, e.g. 10 (default: keep)"
     )
     p.add_argument("--task", default=None, help="task description for LeRobot (default: the episodes')")
-    p.add_argument("--robot", default=None, help="robot_type recorded in LeRobot's info.json")
+    p.add_argument(
+        "--robot",
+        default=None,
+        help="robot_type recorded in LeRobot's info.json (default: the LeRobot source's); aloha or "
+        "nova2_xtrainer also name the motors",
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder: new or empty (or see --overwrite)")
     p.add_argument(
         "--overwrite",

@@ -8,7 +8,10 @@
     attributes: `sim` (bool), `compress` (bool); no rate is stored: the recorders run at 50 Hz.
 
 X-Trainer quirks handled here: its qvel is a copy of qpos (then qvel is recomputed by finite
-differences) and its gripper qpos is the commanded value (nothing to undo). The native episodes of
+differences) and its gripper qpos is the commanded value (nothing to undo). A qvel computed here (a
+copy of qpos, or none in the file) or marked so in the file (root attribute `qvel_derived`) comes
+with `attrs["qvel_derived"] = True`: the LeRobot writer leaves it out, the HDF5 writer keeps the mark,
+so no converter passes a derived qvel off as recorded. The native episodes of
 this package use the same layout with an `fps` attribute and BMEs; both are read by `read_aloha_hdf5`.
 """
 
@@ -20,7 +23,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from manidp.data.episodes import fps_attribute
+from manidp.data.episodes import QVEL_DERIVED, fps_attribute
 from manidp.data.recorded import RecordedEpisode
 from manidp.errors import FileFormatError
 
@@ -54,12 +57,16 @@ def read_aloha_hdf5(
             qpos = _read(f, path, "/observations/qpos")
             action = _read(f, path, "/action")
             qvel = _read(f, path, "/observations/qvel") if "/observations/qvel" in f else None
+            attrs = {k: _plain(v) for k, v in f.attrs.items()}
+            derived = bool(attrs.get(QVEL_DERIVED, False))
             if qvel is not None and qvel.shape == qpos.shape and np.array_equal(qvel, qpos):
                 qvel = None  # X-Trainer writes qpos into qvel
             rate = float(fps) if fps is not None else fps_attribute(f, path, RECORDER_FPS)
             if qvel is None and len(qpos) > 1:
-                qvel = np.gradient(qpos, 1.0 / rate, axis=0)
-            attrs = {k: _plain(v) for k, v in f.attrs.items()}
+                qvel, derived = np.gradient(qpos, 1.0 / rate, axis=0), True
+            attrs.pop(QVEL_DERIVED, None)
+            if derived:
+                attrs[QVEL_DERIVED] = True
             recorded = {
                 name: _read(f, path, key) if key in f else None
                 for name, key in (

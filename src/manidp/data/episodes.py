@@ -18,6 +18,8 @@ from manidp.errors import FileFormatError, ShapeError
 from manidp.utils.io import write_atomic
 
 QPOS_KEY = "/observations/qpos"
+QVEL_DERIVED = "qvel_derived"
+"""Root attribute (True) of a file whose /observations/qvel is finite differences of qpos, not recorded."""
 
 
 def write_episode(
@@ -30,10 +32,15 @@ def write_episode(
     attrs: dict[str, Any] | None = None,
     extra: dict[str, np.ndarray] | None = None,
 ) -> Path:
-    """Write one episode (atomic). `extra` maps further dataset paths (e.g. '/observations/bme') to arrays."""
+    """Write one episode (atomic). `extra` maps further dataset paths (e.g. '/observations/bme') to arrays.
+    Without `qvel`, /observations/qvel holds finite differences of qpos (ALOHA's readers need one),
+    marked by the root attribute `qvel_derived`."""
     qpos = np.asarray(qpos, dtype=np.float64)
     if qpos.ndim != 2:
         raise ShapeError(f"qpos must be (T, n), got shape {qpos.shape}")
+    attrs = dict(attrs or {})
+    if qvel is None:
+        attrs[QVEL_DERIVED] = True
     qvel = np.gradient(qpos, 1.0 / fps, axis=0) if qvel is None else np.asarray(qvel, dtype=np.float64)
     action = qpos if action is None else np.asarray(action, dtype=np.float64)
 
@@ -45,7 +52,7 @@ def write_episode(
             for key, value in (extra or {}).items():
                 f.create_dataset(key, data=value)
             f.attrs["fps"] = fps
-            for key, value in (attrs or {}).items():
+            for key, value in attrs.items():
                 f.attrs[key] = value
 
     return write_atomic(path, write)

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from manidp.data.lerobot_stats import as_lists, image_stats, merge_stats, numeric_stats
 from manidp.data.recorded import RecordedEpisode
 from manidp.data.video_io import decode_video, encode_video
 from manidp.errors import FileFormatError, InvalidInputError
@@ -47,6 +48,8 @@ IMAGE_PREFIX = "observation.images."
 V3_DATA = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 V3_VIDEO = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 V3_EPISODES = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+DEFAULT_FEATURES = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+FLOAT64_COPY = "meta/manidp_float64.parquet"
 
 
 def is_lerobot_dataset(root: str | Path) -> bool:
@@ -161,6 +164,7 @@ def read_lerobot(
     if unknown:
         raise InvalidInputError(f"{root} has no episode(s) {unknown}; it holds {len(meta)} episodes")
     tasks = _tasks(root, version)
+    exact = _Float64Copy.load(root) if version.startswith("v3") else None
     out = []
     for ep in chosen:
         m = meta[ep]
@@ -174,11 +178,11 @@ def read_lerobot(
             path = root / _template(root, info, "data_path", None, episode_chunk=chunk, episode_index=ep)
         rows = _episode_rows(table(path), ep, m, path)
         source = f"{root}#episode{ep}"
-        arrays = {
-            name: _column(rows, key, path, ep, _width(features, key))
-            for name, key in OPTIONAL.items()
-            if key in rows.column_names
-        }
+        keys = {name: key for name, key in OPTIONAL.items() if key in rows.column_names}
+        keys.update(qpos=state_key, action=action_key)
+        arrays = {name: _column(rows, key, path, ep, _width(features, key)) for name, key in keys.items()}
+        if exact is not None:
+            arrays.update(exact.episode(rows, {name: (key, arrays[name]) for name, key in keys.items()}))
         if "bme" in arrays:
             if arrays["bme"].shape[1] != 9:
                 raise FileFormatError(
@@ -195,10 +199,12 @@ def read_lerobot(
                 images[cam] = _image_column(rows, key, path)
         task_index = rows.column("task_index")[0].as_py() if "task_index" in rows.column_names else None
         attrs = {"lerobot_episode_index": ep, "task": tasks.get(task_index, "")}
+        if isinstance(info.get("robot_type"), str):
+            attrs["robot_type"] = info["robot_type"]
+        names = {name: _names(features.get(key)) for name, key in keys.items()}
+        attrs["lerobot_names"] = {name: v for name, v in names.items() if v is not None}
         out.append(
             RecordedEpisode(
-                qpos=_column(rows, state_key, path, ep, _width(features, state_key)),
-                action=_column(rows, action_key, path, ep, _width(features, action_key)),
                 fps=fps,
                 source=source,
                 images=images,
@@ -207,6 +213,55 @@ def read_lerobot(
             )
         )
     return out
+
+
+class _Float64Copy:
+    """The float64 values `write_lerobot_v3` keeps beside LeRobot's float32 columns
+    (meta/manidp_float64.parquet, rows keyed by the global `index`). An episode takes them only
+    where every stored float32 value equals the copy rounded to float32: rows that LeRobot's tools
+    appended, re-indexed or edited since are read from the dataset's own columns."""
+
+    def __init__(self, index: np.ndarray, columns: dict[str, np.ndarray]) -> None:
+        self.index, self.columns = index, columns
+
+    @classmethod
+    def load(cls, root: Path) -> _Float64Copy | None:
+        import pyarrow.parquet as pq
+
+        path = root / FLOAT64_COPY
+        if not path.is_file():
+            return None
+        try:
+            table = pq.read_table(path)
+        except Exception as err:  # pyarrow raises ArrowInvalid / OSError for corrupt files
+            raise FileFormatError(f"{path} is not a readable parquet file ({err})") from err
+        if "index" not in table.column_names:
+            raise FileFormatError(f"{path} lacks the column 'index'")
+        index = table.column("index").to_numpy(zero_copy_only=False)
+        order = np.argsort(index, kind="stable")
+        columns = {}
+        for key in table.column_names:
+            if key != "index":
+                columns[key] = _column(table, key, path, -1)[order]
+        return cls(index[order], columns)
+
+    def episode(self, rows, arrays: dict[str, tuple[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        """name -> float64 values for the arrays (name -> (column, values read)) the copy matches."""
+        if "index" not in rows.column_names or not len(self.index):
+            return {}
+        want = rows.column("index").to_numpy(zero_copy_only=False)
+        pos = np.clip(np.searchsorted(self.index, want), 0, len(self.index) - 1)
+        if not np.array_equal(self.index[pos], want):
+            return {}
+        out = {}
+        for name, (key, stored) in arrays.items():
+            copy = self.columns.get(key)
+            if copy is None:
+                continue
+            copy = copy[pos]
+            if copy.shape == stored.shape and np.array_equal(copy.astype(np.float32), stored):
+                out[name] = copy
+        return out
 
 
 def _episodes_v3(root: Path) -> dict[int, dict[str, Any]]:
@@ -367,6 +422,49 @@ def _video_frames(
     return frames[:steps]
 
 
+def motor_names(robot: str | None, width: int) -> list[str]:
+    """Names of the `width` values of state and action in DESIGN's layout: `left_<joint>` for the
+    arm joints, `left_gripper`, then the right arm. The joints are the robot's own (ALOHA:
+    waist ... wrist_rotate; X-Trainer: joint1 ... joint6), `joint_<i>` for any other robot."""
+    n = (width - 2) // 2
+    joints = [f"joint_{i}" for i in range(1, n + 1)]
+    if robot == "aloha":
+        from manidp.robot.aloha import ARM_JOINTS
+
+        joints = list(ARM_JOINTS)
+    elif robot == "nova2_xtrainer":
+        joints = [f"joint{i}" for i in range(1, 7)]
+    if width != 2 * n + 2 or len(joints) != n:
+        return [f"value_{i}" for i in range(width)]
+    return [f"{side}_{j}" for side in ("left", "right") for j in (*joints, "gripper")]
+
+
+def _names(feature: Any) -> list[str] | None:
+    """A feature's value names from info.json: v3.0's list, or v2.x's {"motors": [...]}."""
+    names = (feature or {}).get("names") if isinstance(feature, dict) else None
+    if isinstance(names, dict) and len(names) == 1:
+        names = next(iter(names.values()))
+    if isinstance(names, list) and all(isinstance(n, str) for n in names):
+        return names
+    return None
+
+
+def _feature_names(
+    key: str, width: int, robot: str | None, source: dict[str, list[str]] | None = None
+) -> list[str] | None:
+    """info.json's `names` of a written feature: those the LeRobot source gave it (when they fit),
+    else the motor names of `robot` (state, action, velocity, effort), the BME's entries, or None."""
+    ours = {v: k for k, v in OPTIONAL.items()} | {STATE: "qpos", ACTION: "action"}
+    given = (source or {}).get(ours.get(key, ""))
+    if given is not None and len(given) == width:
+        return list(given)
+    if key in (STATE, ACTION, OPTIONAL["qvel"], OPTIONAL["effort"]):
+        return motor_names(robot, width)
+    if key == OPTIONAL["bme"]:
+        return [f"bme_{i}{j}" for i in range(3) for j in range(3)]
+    return None
+
+
 def write_lerobot_v3(
     episodes: list[RecordedEpisode],
     root: str | Path,
@@ -374,10 +472,16 @@ def write_lerobot_v3(
     robot_type: str | None = None,
     codec: str | None = None,
 ) -> Path:
-    """Write `episodes` as one LeRobot v3.0 dataset: all rows in one data file, each camera in one
-    video file, episode metadata in one parquet file (the layout v3.0 uses until its file-size
-    limits). State and action are stored as float64, so reading them back is lossless. The
-    folder appears whole or not at all (written beside it, then renamed)."""
+    """Write `episodes` as one LeRobot v3.0 dataset laid out as lerobot 0.4 writes it: all rows in one
+    data file, each camera in one video file, episode metadata (with the per-episode `stats/...`
+    columns) in one parquet file, `meta/stats.json` with quantiles and camera statistics (see
+    `manidp.data.lerobot_stats`), an integer fps and the motor names of `robot_type`.
+
+    Numbers are stored as float32, as LeRobot stores them; the float64 values are kept beside them in
+    `meta/manidp_float64.parquet`, which LeRobot ignores and `read_lerobot` uses for every episode
+    whose float32 columns still match it, so a round trip through manidp is bit-exact. A qvel that
+    the reader derived from qpos (`attrs["qvel_derived"]`) is not written. The folder appears whole
+    or not at all (written beside it, then renamed)."""
     import pyarrow as pa
 
     if not episodes:
@@ -387,10 +491,17 @@ def write_lerobot_v3(
         raise InvalidInputError(f"{root} exists; choose a new folder for the dataset")
     first = episodes[0]
     fps = first.fps
+    if not float(fps).is_integer():
+        raise InvalidInputError(
+            f"{first.source}: recorded at {fps:g} Hz, but LeRobot v3.0 stores an integer fps; bring it to "
+            "an integer rate first (convert --fps)"
+        )
     cams = sorted(first.images)
     dims = {"qpos": first.qpos.shape[1], "action": first.action.shape[1]}
     optional = {n: getattr(first, n) for n in OPTIONAL if getattr(first, n) is not None}
     optional = {n: v for n, v in optional.items() if v.size or n != "object_state"}
+    if any(e.attrs.get("qvel_derived") for e in episodes):
+        optional.pop("qvel", None)  # derived from qpos by the reader: not data the recorder had
     for e in episodes:
         if e.fps != fps or sorted(e.images) != cams:
             raise InvalidInputError(
@@ -406,91 +517,80 @@ def write_lerobot_v3(
                     f"{e.source}: {name} has {_describe(have)} per step, {first.source} has "
                     f"{_describe(want)}; every episode of a dataset must have the same widths"
                 )
-    tasks = sorted({task or str(e.attrs.get("task", "")) for e in episodes})
+    fps = int(fps)
+    task_names = [task or str(e.attrs.get("task", "")) for e in episodes]
+    tasks = sorted(set(task_names))
     task_of = {t: i for i, t in enumerate(tasks)}
+    numeric = [STATE, ACTION, *(OPTIONAL[n] for n in OPTIONAL if n in optional)]
+    video_keys = [IMAGE_PREFIX + c for c in cams]
+    source_names = (
+        first.attrs.get("lerobot_names") if isinstance(first.attrs.get("lerobot_names"), dict) else None
+    )
     root.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", suffix=".tmp", dir=root.parent))
     try:
-        columns: dict[str, list[np.ndarray]] = {}
-        meta_rows, offset, frame_offset = [], 0, 0
+        exact: dict[str, list[np.ndarray]] = {k: [] for k in numeric}
+        columns: dict[str, list[np.ndarray]] = {k: [] for k in [*numeric, *DEFAULT_FEATURES]}
+        meta_rows, offset = [], 0
         for ep, e in enumerate(episodes):
             n = len(e)
-            values = {STATE: e.qpos, ACTION: e.action}
-            for name, key in OPTIONAL.items():
-                if name in optional:
-                    v = getattr(e, name)
-                    values[key] = v.reshape(n, -1)
+            values: dict[str, np.ndarray] = {STATE: e.qpos, ACTION: e.action}
+            for name in optional:
+                values[OPTIONAL[name]] = getattr(e, name).reshape(n, -1)
+            for k in numeric:
+                exact[k].append(values[k])
+                values[k] = values[k].astype(np.float32)
             values.update(
-                timestamp=np.arange(n, dtype=np.float32) / np.float32(fps),
+                timestamp=(np.arange(n) / fps).astype(np.float32),
                 frame_index=np.arange(n, dtype=np.int64),
                 episode_index=np.full(n, ep, dtype=np.int64),
                 index=np.arange(offset, offset + n, dtype=np.int64),
-                task_index=np.full(n, task_of[task or str(e.attrs.get("task", ""))], dtype=np.int64),
+                task_index=np.full(n, task_of[task_names[ep]], dtype=np.int64),
             )
-            for k, v in values.items():
-                columns.setdefault(k, []).append(v)
-            row = {
+            for k in columns:
+                columns[k].append(values[k])
+            row: dict[str, Any] = {
                 "episode_index": ep,
-                "tasks": [task or str(e.attrs.get("task", ""))],
+                "tasks": [task_names[ep]],
                 "length": n,
                 "data/chunk_index": 0,
                 "data/file_index": 0,
                 "dataset_from_index": offset,
                 "dataset_to_index": offset + n,
-                "meta/episodes/chunk_index": 0,
-                "meta/episodes/file_index": 0,
             }
-            for cam in cams:
-                key = IMAGE_PREFIX + cam
+            for key in video_keys:
                 row[f"videos/{key}/chunk_index"] = 0
                 row[f"videos/{key}/file_index"] = 0
-                row[f"videos/{key}/from_timestamp"] = frame_offset / fps
-                row[f"videos/{key}/to_timestamp"] = (frame_offset + n) / fps
-            meta_rows.append(row)
+                row[f"videos/{key}/from_timestamp"] = offset / fps
+                row[f"videos/{key}/to_timestamp"] = (offset + n) / fps
+            stats = {k: numeric_stats(values[k]) for k in numeric}
+            stats.update({IMAGE_PREFIX + c: image_stats(e.images[c]) for c in cams})
+            stats.update({k: numeric_stats(values[k]) for k in DEFAULT_FEATURES})
+            for key in [*numeric, *video_keys, *DEFAULT_FEATURES]:
+                for stat, value in as_lists(stats[key]).items():
+                    row[f"stats/{key}/{stat}"] = value
+            row["meta/episodes/chunk_index"] = 0
+            row["meta/episodes/file_index"] = 0
+            meta_rows.append((row, stats))
             offset += n
-            frame_offset += n
-        arrays = {}
-        for k, parts in columns.items():
-            v = np.concatenate(parts)
-            if v.ndim == 2:
-                arrays[k] = pa.FixedSizeListArray.from_arrays(pa.array(v.reshape(-1)), v.shape[1])
-            else:
-                arrays[k] = pa.array(v)
-        _write_parquet(pa.table(arrays), tmp / V3_DATA.format(chunk_index=0, file_index=0))
-        _write_parquet(pa.Table.from_pylist(meta_rows), tmp / V3_EPISODES.format(chunk_index=0, file_index=0))
-        tasks_table = pa.table(
-            {"task_index": pa.array(range(len(tasks)), pa.int64()), "task": pa.array(tasks)}
-        )
-        pandas_meta = {
-            "index_columns": ["task"],
-            "column_indexes": [],
-            "columns": [
-                {
-                    "name": "task_index",
-                    "field_name": "task_index",
-                    "pandas_type": "int64",
-                    "numpy_type": "int64",
-                    "metadata": None,
-                },
-                {
-                    "name": "task",
-                    "field_name": "task",
-                    "pandas_type": "unicode",
-                    "numpy_type": "object",
-                    "metadata": None,
-                },
-            ],
-        }
-        tasks_table = tasks_table.replace_schema_metadata({b"pandas": json.dumps(pandas_meta).encode()})
-        _write_parquet(tasks_table, tmp / "meta" / "tasks.parquet")
+        data = {k: _arrow_column(np.concatenate(parts)) for k, parts in columns.items()}
+        _write_parquet(pa.table(data), tmp / V3_DATA.format(chunk_index=0, file_index=0))
+        side = {"index": pa.array(np.arange(offset, dtype=np.int64))}
+        side.update({k: _arrow_column(np.concatenate(parts)) for k, parts in exact.items()})
+        _write_parquet(pa.table(side), tmp / FLOAT64_COPY)
+        episodes_table = pa.Table.from_pylist([row for row, _ in meta_rows])
+        _write_parquet(episodes_table, tmp / V3_EPISODES.format(chunk_index=0, file_index=0))
+        _write_parquet(_tasks_table(tasks), tmp / "meta" / "tasks.parquet")
         features: dict[str, Any] = {}
-        for k, parts in columns.items():
-            v = parts[0]
-            dtype = "float64" if v.dtype == np.float64 else str(v.dtype)
-            features[k] = {"dtype": dtype, "shape": [v.shape[1]] if v.ndim == 2 else [1], "names": None}
-        for cam in cams:
+        for k in numeric:
+            width = columns[k][0].shape[1]
+            features[k] = {
+                "dtype": "float32",
+                "shape": [width],
+                "names": _feature_names(k, width, robot_type, source_names),
+            }
+        for cam, key in zip(cams, video_keys, strict=True):
             frames = np.concatenate([e.images[cam] for e in episodes])
-            key = IMAGE_PREFIX + cam
             path = encode_video(
                 tmp / V3_VIDEO.format(video_key=key, chunk_index=0, file_index=0), frames, fps, codec
             )
@@ -500,16 +600,18 @@ def write_lerobot_v3(
                 "shape": [h, w, 3],
                 "names": ["height", "width", "channels"],
                 "info": {
-                    "video.fps": fps,
                     "video.height": h,
                     "video.width": w,
-                    "video.channels": 3,
                     "video.codec": _codec_of(path),
                     "video.pix_fmt": "yuv420p",
                     "video.is_depth_map": False,
+                    "video.fps": fps,
+                    "video.channels": 3,
                     "has_audio": False,
                 },
             }
+        for k in DEFAULT_FEATURES:
+            features[k] = {"dtype": str(columns[k][0].dtype), "shape": [1], "names": None}
         info = {
             "codebase_version": "v3.0",
             "robot_type": robot_type,
@@ -519,30 +621,44 @@ def write_lerobot_v3(
             "chunks_size": 1000,
             "data_files_size_in_mb": 100,
             "video_files_size_in_mb": 200,
-            "fps": int(fps) if float(fps).is_integer() else fps,
+            "fps": fps,
             "splits": {"train": f"0:{len(episodes)}"},
             "data_path": V3_DATA,
             "video_path": V3_VIDEO if cams else None,
             "features": features,
         }
-        (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=2) + "\n")
-        stats = {}
-        for k, parts in columns.items():
-            if k in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
-                continue
-            v = np.concatenate(parts).reshape(offset, -1)
-            stats[k] = {
-                "min": v.min(0).tolist(),
-                "max": v.max(0).tolist(),
-                "mean": v.mean(0).tolist(),
-                "std": v.std(0).tolist(),
-                "count": [offset],
-            }
-        (tmp / "meta" / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+        (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=4) + "\n")
+        totals = {k: as_lists(merge_stats([s[k] for _, s in meta_rows])) for k in features}
+        (tmp / "meta" / "stats.json").write_text(json.dumps(totals, indent=4) + "\n")
         os.replace(tmp, root)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return root
+
+
+def _arrow_column(v: np.ndarray):
+    """(N,) values as a plain column, (N, n) as fixed-size lists of n (LeRobot's Sequence)."""
+    import pyarrow as pa
+
+    if v.ndim == 2:
+        return pa.FixedSizeListArray.from_arrays(pa.array(v.reshape(-1)), v.shape[1])
+    return pa.array(v)
+
+
+def _tasks_table(tasks: list[str]):
+    """meta/tasks.parquet: task_index with the task text as the (pandas) index, as LeRobot keeps it."""
+    import pyarrow as pa
+
+    table = pa.table({"task_index": pa.array(range(len(tasks)), pa.int64()), "task": pa.array(tasks)})
+    column = lambda name, kind, numpy: {  # noqa: E731
+        "name": name, "field_name": name, "pandas_type": kind, "numpy_type": numpy, "metadata": None,
+    }  # fmt: skip
+    pandas_meta = {
+        "index_columns": ["task"],
+        "column_indexes": [],
+        "columns": [column("task_index", "int64", "int64"), column("task", "unicode", "object")],
+    }
+    return table.replace_schema_metadata({b"pandas": json.dumps(pandas_meta).encode()})
 
 
 def _describe(width: Any) -> str:
@@ -562,7 +678,8 @@ def _write_parquet(table, path: Path) -> None:
 
 
 def _codec_of(path: Path) -> str:
+    """The codec's canonical name ("h264", "av1", ...), as LeRobot records it."""
     import av
 
     with av.open(str(path)) as c:
-        return c.streams.video[0].codec_context.name
+        return c.streams.video[0].codec.canonical_name
