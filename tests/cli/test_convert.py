@@ -153,3 +153,74 @@ def test_hdf5_action_widths_that_differ_and_a_text_fps_give_one_line(tmp_path, c
     rc, _, err = run(["convert", "--data", src, "--to", "lerobot", "--out", tmp_path / "ds"], capsys)
     assert "episode_0001.hdf5: the attribute 'fps' must be a positive number" in one_error_line(rc, err)
     assert not (tmp_path / "ds").exists()
+
+
+def test_lerobot_to_lerobot_keeps_robot_type_and_names(tmp_path, capsys):
+    src = episodes_folder(tmp_path / "eps", 2)
+    assert (
+        run(
+            ["convert", "--data", src, "--to", "lerobot", "--robot", "aloha", "--out", tmp_path / "a"], capsys
+        )[0]
+        == 0
+    )
+    info = json.loads((tmp_path / "a" / "meta" / "info.json").read_text())
+    assert info["robot_type"] == "aloha" and info["features"]["action"]["names"][0] == "left_waist"
+    assert (
+        run(["convert", "--data", tmp_path / "a", "--to", "lerobot", "--out", tmp_path / "b"], capsys)[0] == 0
+    )
+    again = json.loads((tmp_path / "b" / "meta" / "info.json").read_text())
+    assert (
+        again["robot_type"] == "aloha"
+        and again["features"]["action"]["names"] == info["features"]["action"]["names"]
+    )
+    # names a LeRobot source gives its motors are kept, whatever the robot
+    info["features"]["observation.state"]["names"] = [f"m{i}" for i in range(14)]
+    info["robot_type"] = "my_bimanual"
+    (tmp_path / "a" / "meta" / "info.json").write_text(json.dumps(info))
+    assert (
+        run(["convert", "--data", tmp_path / "a", "--to", "lerobot", "--out", tmp_path / "c"], capsys)[0] == 0
+    )
+    third = json.loads((tmp_path / "c" / "meta" / "info.json").read_text())
+    assert third["robot_type"] == "my_bimanual" and third["features"]["observation.state"]["names"][3] == "m3"
+
+
+def test_no_invented_features_in_either_direction(tmp_path, capsys):
+    import h5py
+
+    src = episodes_folder(tmp_path / "eps", 2)  # written without qvel: the file's qvel is derived and marked
+    with h5py.File(src / "episode_0000.hdf5", "r") as f:
+        assert f.attrs["qvel_derived"] and "/observations/object_state" not in f
+    assert run(["convert", "--data", src, "--to", "lerobot", "--out", tmp_path / "lr"], capsys)[0] == 0
+    features = json.loads((tmp_path / "lr" / "meta" / "info.json").read_text())["features"]
+    assert "observation.velocity" not in features and "observation.object_state" not in features
+    assert (
+        run(["convert", "--data", tmp_path / "lr", "--to", "hdf5", "--out", tmp_path / "h5"], capsys)[0] == 0
+    )
+    with h5py.File(tmp_path / "h5" / "episode_0000.hdf5", "r") as f:
+        assert f.attrs["qvel_derived"]  # ALOHA's readers need a qvel: derived, and says so
+        assert "/observations/object_state" not in f and "/observations/bme" not in f
+    assert (
+        run(["convert", "--data", tmp_path / "h5", "--to", "lerobot", "--out", tmp_path / "lr2"], capsys)[0]
+        == 0
+    )
+    again = json.loads((tmp_path / "lr2" / "meta" / "info.json").read_text())["features"]
+    assert list(again) == list(features)
+    np.testing.assert_array_equal(
+        read_qpos(tmp_path / "h5" / "episode_0001.hdf5")[0], read_qpos(src / "episode_0001.hdf5")[0]
+    )
+
+
+def test_a_recorded_qvel_survives_both_ways(tmp_path, capsys):
+    import h5py
+
+    src = tmp_path / "eps"
+    q = np.cumsum(np.random.default_rng(3).normal(0, 0.01, (8, 14)), axis=0)
+    qvel = np.random.default_rng(4).normal(size=(8, 14))
+    write_episode(src / "episode_0000.hdf5", q, qvel=qvel, action=q)
+    assert run(["convert", "--data", src, "--to", "lerobot", "--out", tmp_path / "lr"], capsys)[0] == 0
+    assert (
+        run(["convert", "--data", tmp_path / "lr", "--to", "hdf5", "--out", tmp_path / "h5"], capsys)[0] == 0
+    )
+    with h5py.File(tmp_path / "h5" / "episode_0000.hdf5", "r") as f:
+        assert "qvel_derived" not in f.attrs
+        np.testing.assert_array_equal(f["/observations/qvel"][()], qvel)  # bit-exact through the float64 copy

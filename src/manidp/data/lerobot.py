@@ -16,6 +16,19 @@ the `lerobot` package.
 Keys used here: observation.state (qpos), action, observation.velocity (qvel), observation.effort,
 observation.object_state and observation.bme (this package's, 9 values row-major), and the cameras
 observation.images.<camera> (dtype video, or image bytes in the parquet file).
+
+What `write_lerobot_v3` keeps where:
+    data/...parquet               float32 values (what LeRobot's tools and policies see), plus
+                                  timestamp (float32), frame_index, episode_index, index, task_index
+    meta/manidp_float64.parquet   the float64 values, keyed by `index`: read by `read_lerobot` only
+                                  where the float32 columns still equal them, ignored by LeRobot
+                                  (and dropped by its edit / aggregate tools, which is safe)
+    meta/episodes/...parquet      per episode: where its rows and frames are, and `stats/<feature>/
+                                  <stat>` for every feature (`manidp.data.lerobot_stats`)
+    meta/stats.json               the episodes' statistics merged; info.json: integer fps, robot_type,
+                                  motor names (`names`)
+So a manidp -> LeRobot -> manidp round trip is bit-exact; LeRobot itself sees float32 (about 7
+significant digits) and lossy video frames.
 """
 
 from __future__ import annotations
