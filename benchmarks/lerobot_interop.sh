@@ -81,7 +81,6 @@ make_env() {
         "${pip[@]}" --no-deps "torchvision>=0.21.0,<0.24.0" || return 1
         "${pip[@]}" --no-deps "$LEROBOT_SPEC" || return 1
         "${pip[@]}" "${LEROBOT_DEPS[@]}" || return 1
-        NOTE="torch pin overridden: $("$LR" -c 'import torch, torchvision; print("torch", torch.__version__, "torchvision", torchvision.__version__)' 2>/dev/null || true)"
     else
         echo "No CPU build of torch that $LEROBOT_SPEC accepts (torch>=2.2.1,<2.11.0) is on this machine, and" >&2
         echo "PyPI's Linux torch wheels are CUDA builds (several GB with their nvidia-* packages): not fetched." >&2
@@ -98,7 +97,7 @@ patch_torchvision() {
     local meta
     meta="$("$LEROBOT_ENV/bin/python" -c 'import importlib.util as u; print(u.find_spec("torchvision").submodule_search_locations[0])')/_meta_registrations.py"
     sed -i -E 's/^@torch\.library\.register_fake\(("torchvision::[a-z_]+")\)$/@(torch.library.register_fake(\1) if torchvision.extension._has_ops() else (lambda f: f))/' "$meta"
-    "$LR" -c "import torchvision" && NOTE="$NOTE; torchvision C ops unavailable (nms/qnms fake kernels skipped)"
+    "$LR" -c "import torchvision" && NOTE="torchvision's C ops unavailable (nms/qnms fake kernels skipped)"
 }
 
 make_env
@@ -107,10 +106,22 @@ if [[ $status -ne 0 ]]; then
     echo "side environment not built (status $status); nothing run" >&2
     exit "$status"
 fi
-if [[ "$ALLOW_PIN_OVERRIDE" == 1 ]]; then
-    patch_torchvision
-    NOTE="${NOTE:-torch pin overridden: $("$LR" -c 'import torch, torchvision; print("torch", torch.__version__, "torchvision", torchvision.__version__)')}"
-fi
+[[ "$ALLOW_PIN_OVERRIDE" == 1 ]] && patch_torchvision
+# say in the table whenever the side environment's torch / torchvision lie outside lerobot's pins
+PINS="$("$LR" - <<'EOF'
+import importlib.metadata as m
+from packaging.requirements import Requirement
+
+out = []
+for r in map(Requirement, m.requires("lerobot") or []):
+    if r.name in ("torch", "torchvision") and (r.marker is None or r.marker.evaluate({"extra": ""})):
+        v = m.version(r.name)
+        if not r.specifier.contains(v.split("+")[0], prereleases=True):
+            out.append(f"{r.name} {v} outside lerobot's pin {r.specifier}")
+print("; ".join(out))
+EOF
+)"
+NOTE="${PINS}${NOTE:+; $NOTE}"
 
 rm -rf "$WORK"
 mkdir -p "$WORK"
