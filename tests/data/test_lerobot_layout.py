@@ -207,6 +207,16 @@ def test_camera_stats_sample_and_downscale_long_episodes():
     np.testing.assert_allclose(image_stats(small)["mean"][0, 0, 0], 1 / 16)
 
 
+def test_camera_stats_from_pixel_counts_equal_those_of_the_pixels():
+    frames = np.random.default_rng(5).integers(0, 256, (7, 20, 30, 3)).astype(np.uint8)
+    frames[..., 2] //= 7  # a skewed channel
+    fast = image_stats(frames)
+    pixels = frames.reshape(-1, 3).astype(np.float64) / 255
+    slow = numeric_stats(pixels)
+    for key in ("min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99"):
+        np.testing.assert_allclose(fast[key][:, 0, 0], slow[key], rtol=1e-12, atol=1e-15, err_msg=key)
+
+
 def test_one_row_episode_stats_and_merging():
     one = numeric_stats(np.array([[1.0, 2.0]]))
     assert one["std"].tolist() == [0.0, 0.0] and one["q10"].tolist() == [1.0, 2.0]  # quantiles: the mean

@@ -64,11 +64,37 @@ def image_stats(frames: np.ndarray) -> dict[str, np.ndarray]:
     if max(h, w) >= 300:
         stride = max(1, int(max(h, w) / 150))
         picked = picked[:, ::stride, ::stride]
-    pixels = picked.reshape(-1, picked.shape[-1]).astype(np.float64) / 255.0
-    stats = numeric_stats(pixels)
-    stats = {k: v if k == "count" else v.astype(np.float64).reshape(-1, 1, 1) for k, v in stats.items()}
+    pixels = picked.reshape(-1, picked.shape[-1])
+    stats = _uint8_stats(pixels) if pixels.dtype == np.uint8 else numeric_stats(pixels.astype(np.float64))
+    stats = {k: np.asarray(v, dtype=np.float64).reshape(-1, 1, 1) / 255.0 for k, v in stats.items()}
     stats["count"] = np.array([len(picked)], dtype=np.int64)
     return stats
+
+
+def _uint8_stats(pixels: np.ndarray) -> dict[str, np.ndarray]:
+    """`numeric_stats` of (N, C) uint8 values from their 256-bin counts: the same numbers (quantiles
+    by linear interpolation between order statistics), without sorting millions of pixels."""
+    values = np.arange(256, dtype=np.float64)
+    out: dict[str, list[float]] = {k: [] for k in ("min", "max", "mean", "std", *QUANTILES)}
+    for c in range(pixels.shape[1]):
+        counts = np.bincount(pixels[:, c], minlength=256).astype(np.float64)
+        n = counts.sum()
+        cum = np.cumsum(counts)
+        order = lambda k, cum=cum: values[np.searchsorted(cum, k, side="right")]  # noqa: E731  k-th smallest
+        mean = float((values * counts).sum() / n)
+        out["min"].append(order(0))
+        out["max"].append(order(n - 1))
+        out["mean"].append(mean)
+        out["std"].append(float(np.sqrt((counts * (values - mean) ** 2).sum() / n)))
+        for key, q in QUANTILES.items():
+            if n < 2:
+                out[key].append(mean)
+                continue
+            h = (n - 1) * q
+            lo = np.floor(h)
+            a, b = order(lo), order(min(lo + 1, n - 1))
+            out[key].append(float(a + (h - lo) * (b - a)))
+    return {k: np.array(v) for k, v in out.items()}
 
 
 def merge_stats(episodes: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
