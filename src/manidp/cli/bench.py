@@ -98,8 +98,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "bench",
         help="reproduce the paper's Tables I and II in simulation: demos, profiles, training, tuning, eval",
         description="Demonstrations -> expert profiles (5 demos by TCI) -> DP / ACT / GMM-GMR training "
-        "(DP and ManiDP share the network) -> ManiDP's lambda chosen on validation seeds 40000+ -> every "
-        "method on the same test seeds 30000+ -> results.json, results.csv and the report. Resumable: "
+        "(DP and ManiDP share the network) -> ManiDP's guidance (lambda, and the grid's variant, window "
+        "and objective) chosen on validation seeds 40000+ -> every method on the same test seeds "
+        "30000+ -> results.json, results.csv and the report. Resumable: "
         "finished stages are skipped, interrupted ones resume; other settings in an existing --out are "
         "refused.",
     )
