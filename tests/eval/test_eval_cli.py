@@ -1,6 +1,8 @@
 """`manidp eval`'s safety flags: --max-step without --safety is refused before anything is loaded
 (it was silently ignored)."""
 
+import pytest
+
 from manidp.cli import main
 
 
@@ -11,3 +13,30 @@ def test_max_step_without_safety_is_refused_in_one_line(tmp_path, capsys):
     assert rc == 2 and len(err.strip().splitlines()) == 1
     assert "--max-step 0.01 needs --safety ROBOT" in err
     assert not (tmp_path / "e").exists()
+
+
+def test_seed_base_picks_the_episode_seeds(tmp_path, capsys, monkeypatch):
+    """--seed-base moves the episodes off the test seeds (e.g. onto validation seeds); without it
+    they stay on the test seeds."""
+    import types
+
+    import manidp.eval
+    import manidp.policies
+    from manidp.eval.policy_eval import EVAL_SEED
+
+    probe = types.SimpleNamespace(name="dp", config=types.SimpleNamespace(cameras=(), image_size=(240, 320)))
+    monkeypatch.setattr(manidp.policies, "load_policy", lambda *a, **k: probe)
+    seen = []
+
+    def fake_evaluate(factory, cfg):
+        seen.append(cfg.seeds)
+        return {"msr": 0.0, "episodes": cfg.episodes, "tci_mean": 0.0, "tci_std": 0.0}
+
+    monkeypatch.setattr(manidp.eval, "evaluate_policy", fake_evaluate)
+    argv = ["eval", "--task", "box_lifting", "--policy", str(tmp_path), "--episodes", "3"]
+    assert main([*argv, "--out", str(tmp_path / "a"), "--seed-base", "45000"]) == 0
+    assert main([*argv, "--out", str(tmp_path / "b")]) == 0
+    assert seen == [[45000, 45001, 45002], [EVAL_SEED, EVAL_SEED + 1, EVAL_SEED + 2]]
+    with pytest.raises(SystemExit) as bad:  # argparse: one line naming the flag
+        main([*argv, "--out", str(tmp_path / "c"), "--seed-base", "-1"])
+    assert bad.value.code == 2 and "--seed-base: expected an integer >= 0" in capsys.readouterr().err

@@ -51,6 +51,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         policy_source=_policy_source(args),
         task=args.task,
         episodes=args.episodes,
+        **({} if args.seed_base is None else {"seed_base": args.seed_base}),
         out=args.out,
         workers=args.workers,
         video=args.video,
@@ -120,6 +121,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--profile", type=Path, default=None, help="SPD-GMR profile JSON to guide a DP folder with"
     )
     p.add_argument("--episodes", type=positive_int, default=50, help="seeded episodes (default 50)")
+    p.add_argument(
+        "--seed-base",
+        type=nonnegative_int,
+        default=None,
+        help="first episode seed (default: the test seeds, 30000; choose settings on others, e.g. the "
+        "bench's validation seeds from 40000)",
+    )
     p.add_argument(
         "--safety",
         choices=ROBOTS,
