@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from manidp.cli import main
 from manidp.data import synthetic_joint_trajectory, write_episode
 from manidp.data.expert_profile import fit_profile_from_episodes, load_profile_demos
 from manidp.data.formats import load_recorded
@@ -17,16 +16,7 @@ from manidp.data.lerobot import write_lerobot_v3
 from manidp.errors import FileFormatError
 from manidp.learning import SPDGMM
 from manidp.robot import DualArm
-
-
-def run(argv, capsys):
-    """(exit status, stdout, stderr) of `manidp ARGV`."""
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:  # argparse
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
+from tests.test_cli_errors import run
 
 
 def write_aloha_recording(path, steps=60, seed=0):

@@ -17,10 +17,11 @@ def profile(dataset):  # noqa: F811
     return SPDGMM(3).fit(t, x)
 
 
-def _guidance(dataset, profile, **kw):  # noqa: F811
+def _guidance(dataset, profile, arm=None, **kw):  # noqa: F811
+    """(policy, its guidance prepared at episode step 5) with GuidanceConfig(**kw) on `arm` (ALOHA)."""
     policy = _policy(dataset)
     g = ManipulabilityGuidance(
-        DualArm.aloha(),
+        arm or DualArm.aloha(),
         profile,
         policy.normalizers["action"],
         GuidanceConfig(**kw),

@@ -9,11 +9,11 @@ import torch
 
 from manidp.errors import FileFormatError, InvalidInputError
 from manidp.policies import load_policy
-from manidp.policies.guidance import GuidanceConfig, ManipulabilityGuidance
+from manidp.policies.guidance import GuidanceConfig
 from manidp.policies.manidp import ManiDPPolicy, fit_guidance_profile
 from manidp.robot import DualArm
 from tests.policies.test_diffusion import _batch, _obs, _policy, dataset  # noqa: F401 (fixture)
-from tests.policies.test_guidance import profile  # noqa: F401 (fixture)
+from tests.policies.test_guidance import _guidance, profile  # noqa: F401 (fixture)
 
 
 @pytest.fixture(scope="module")
@@ -23,20 +23,6 @@ def torque_profile(dataset):  # noqa: F811
     return fit_guidance_profile(
         [np.arange(len(e)) * 0.1 for e in eps], [e.qpos for e in eps], "aloha", "bam", "torque_bme", 3
     )
-
-
-def _guidance(dataset, profile, arm=None, **kw):  # noqa: F811
-    policy = _policy(dataset)
-    g = ManipulabilityGuidance(
-        arm or DualArm.aloha(),
-        profile,
-        policy.normalizers["action"],
-        GuidanceConfig(**kw),
-        policy.config.horizon,
-        policy.config.n_obs_steps,
-    )
-    g.prepare(episode_step=5)
-    return policy, g
 
 
 def _coefficients(scheduler, t):

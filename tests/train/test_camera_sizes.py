@@ -43,6 +43,12 @@ def recordings(tmp_path_factory):
     return root
 
 
+def _camera_dp_argv(recordings, out):
+    """`manidp train` of a small DP with camera cam_high on `recordings` into `out`."""
+    data = ["--data", str(recordings), "--out", str(out)]
+    return ["train", *data, *TRAIN, *SMALL["dp"], "--cameras", "cam_high"]
+
+
 def _obs(frame=FRAME, seed=0):
     home = DualArm.aloha().home.numpy()
     image = np.random.default_rng(seed).integers(0, 256, (*frame, 3), dtype=np.uint8)
@@ -75,18 +81,7 @@ def test_served_policy_takes_full_size_frames(recordings, tmp_path):
     from manidp.policies.safety import SafetyLimits
 
     out = tmp_path / "dp"
-    argv = [
-        "train",
-        "--data",
-        str(recordings),
-        "--out",
-        str(out),
-        *TRAIN,
-        *SMALL["dp"],
-        "--cameras",
-        "cam_high",
-    ]
-    assert main([*argv, "--image-size", "30,40"]) == 0
+    assert main([*_camera_dp_argv(recordings, out), "--image-size", "30,40"]) == 0
     policy = load_policy(out / "policy")
     server = PolicyServer(policy, SafetyLimits.for_robot("aloha"), ServerConfig(port=0, robot="aloha"))
     assert server.warm_up(DualArm.aloha().home.numpy()) > 0
@@ -113,18 +108,8 @@ def test_encoder_sees_the_same_pixels_in_training_and_at_run_time(recordings, tm
     """A batch of recorded 480 x 640 windows and the closed-loop path give the encoder the same
     frames; the encoder alone brings them to image_size (one transform for train, eval, serve)."""
     out = tmp_path / "dp"
-    argv = [
-        "train",
-        "--data",
-        str(recordings),
-        "--out",
-        str(out),
-        *TRAIN,
-        *SMALL["dp"],
-        "--cameras",
-        "cam_high",
-    ]
-    assert main([*argv, "--image-size", "30,40", "--image-resize", "stretch"]) == 0
+    stretch = ["--image-size", "30,40", "--image-resize", "stretch"]
+    assert main([*_camera_dp_argv(recordings, out), *stretch]) == 0
     policy = load_policy(out / "policy")
     assert policy.config.image_resize == "stretch"
     enc = policy.model.obs_encoder.eval()
@@ -140,18 +125,7 @@ def test_encoder_sees_the_same_pixels_in_training_and_at_run_time(recordings, tm
 
 def test_configs_saved_before_the_resize_mode_still_load(recordings, tmp_path):
     out = tmp_path / "dp"
-    argv = [
-        "train",
-        "--data",
-        str(recordings),
-        "--out",
-        str(out),
-        *TRAIN,
-        *SMALL["dp"],
-        "--cameras",
-        "cam_high",
-    ]
-    assert main([*argv, "--image-size", "30,40"]) == 0
+    assert main([*_camera_dp_argv(recordings, out), "--image-size", "30,40"]) == 0
     meta = json.loads((out / "policy" / "config.json").read_text())
     del meta["config"]["image_resize"]  # as written before issue 22
     (out / "policy" / "config.json").write_text(json.dumps(meta))
