@@ -23,7 +23,7 @@ from manidp.sim.rollout import EpisodeRecord
 
 def fake_worker(args):
     """Episodes of 5 steps determined by their seed; seeds 2, 5, 8, ... fail."""
-    task, seeds, _cameras, posture = args
+    task, seeds, _cameras, posture, _length = args
     records = []
     for seed in seeds:
         rng = np.random.default_rng(seed)
@@ -94,6 +94,7 @@ def test_a_folder_recorded_with_other_settings_is_refused(tmp_path, fake):
         ({"task": "box_lifting"}, "task 'touch_ball' there, 'box_lifting' now"),
         ({"posture": "compatible"}, "posture 'mixed' there, 'compatible' now"),
         ({"cameras": ("top",)}, "cameras [] there, ['top'] now"),
+        ({"length": "episode"}, "length 'done' there, 'episode' now"),
     ):
         with pytest.raises(ResumeError, match="other settings") as err:
             generate_demos(DemoConfig(**{"task": fake, "n": 2, "out": tmp_path, **change}))
@@ -102,6 +103,16 @@ def test_a_folder_recorded_with_other_settings_is_refused(tmp_path, fake):
     with pytest.raises(ResumeError, match="episodes of task 'touch_ball'"):
         generate_demos(DemoConfig(task="box_lifting", n=2, out=tmp_path))
     assert sorted(p.name for p in tmp_path.iterdir()) == [n for n in before if n != "summary.json"]
+
+
+def test_a_folder_recorded_before_length_existed_holds_done_recordings(tmp_path, fake):
+    generate_demos(DemoConfig(task=fake, n=1, out=tmp_path))
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    del summary["length"]  # as written before `length` existed
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    with pytest.raises(ResumeError, match="length 'done' there, 'episode' now"):
+        generate_demos(DemoConfig(task=fake, n=2, out=tmp_path, length="episode"))
+    assert generate_demos(DemoConfig(task=fake, n=2, out=tmp_path))["episodes"] == 2
 
 
 def test_killed_mid_episode_write_resumes_to_the_uninterrupted_result(tmp_path, fake, monkeypatch):

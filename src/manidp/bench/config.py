@@ -13,7 +13,7 @@ from typing import Any
 
 from manidp.errors import InvalidInputError
 from manidp.eval.policy_eval import EVAL_SEED
-from manidp.sim.demos import POSTURE_CHOICES
+from manidp.sim.demos import LENGTH_CHOICES, POSTURE_CHOICES
 from manidp.sim.tasks import TASKS
 
 VAL_SEED = 40_000
@@ -101,6 +101,7 @@ class BenchConfig:
     methods: tuple[str, ...] = ("dp", "gmr", "manidp")
     n_demos: int = 30
     demo_posture: str = "mixed"
+    demo_length: str = "done"  # manidp.sim.demos.DemoConfig.length
     trials: int = 50
     val_trials: int = 10
     scales: tuple[float, ...] = (0.0, 0.5, 1.0)
@@ -183,6 +184,10 @@ class BenchConfig:
         if self.demo_posture not in POSTURE_CHOICES:
             raise InvalidInputError(
                 f"demo_posture must be one of {list(POSTURE_CHOICES)}, got {self.demo_posture!r}"
+            )
+        if self.demo_length not in LENGTH_CHOICES:
+            raise InvalidInputError(
+                f"demo_length must be one of {list(LENGTH_CHOICES)}, got {self.demo_length!r}"
             )
         if self.guidance_variant not in ("mean", "eps"):
             raise InvalidInputError(

@@ -51,6 +51,7 @@ def demos_job(folder: str, settings: dict[str, Any], workers: int = 1) -> dict[s
         workers=workers,
         base_seed=settings["base_seed"],
         posture=settings["posture"],
+        length=settings.get("length", "done"),  # stages recorded before `length` existed
     )
     summary = generate_demos(cfg)
     if summary["episodes"] < cfg.n:

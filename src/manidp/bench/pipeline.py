@@ -121,12 +121,15 @@ class Plan:
 
     # ----------------------------------------------------------- settings
     def demos_settings(self, task: str) -> dict[str, Any]:
-        # the task version: a folder made on other tasks (v0) is refused, not silently mixed in
+        # the task version: a folder made on other tasks (v0) is refused, not silently mixed in;
+        # "done" recordings' record as before `length` existed
+        extra = {} if self.cfg.demo_length == "done" else {"length": self.cfg.demo_length}
         return {
             "task": task,
             "task_version": TASK_VERSION,
             "n": self.cfg.n_demos,
             "posture": self.cfg.demo_posture,
+            **extra,
             "base_seed": 0,
         }
 

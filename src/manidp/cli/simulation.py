@@ -29,6 +29,7 @@ def _cmd_demos(args: argparse.Namespace) -> int:
         workers=args.workers,
         cameras=tuple(args.cameras),
         base_seed=args.seed,
+        length=args.length,
     )
     start = time.perf_counter()
     summary = generate_demos(cfg)
@@ -234,6 +235,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="mixed",
         help="the expert's posture range: mixed [0, 1] as teleoperators vary (default), or only the "
         "compatible [0, 0.25] / incompatible [0.75, 1] end",
+    )
+    p.add_argument(
+        "--length",
+        choices=["done", "episode"],
+        default="done",
+        help="done (default): stop when the expert's last phase ends (lengths vary as teleoperated "
+        "ones do); episode: cover the task's whole episode, the expert keeping to its last phase, "
+        "kept if it succeeds at the last step, as a policy is judged",
     )
     p.set_defaults(func=_cmd_demos)
 

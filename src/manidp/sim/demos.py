@@ -6,9 +6,21 @@ the compatible / incompatible range of `manidp.sim.experts.POSTURE_RANGES`, and 
 written, as `episode_0000.hdf5`, ... (native HDF5, see `EpisodeRecord.save`). A run is resumable:
 existing episodes are kept, the next file is numbered after the highest existing index (never the
 count, so a gap left by a deleted episode is never refilled over a real one) and the search
-continues after the highest seed they used. `summary.json` records the task, posture and cameras
-(a folder recorded with others is refused) and counts the episode files on disk. Hidden
-`.episode_*.tmp.hdf5` files left by a killed writer are removed on start.
+continues after the highest seed they used.
+
+Length: by default (`length="done"`) the recording stops when the expert's last phase ends, so
+demonstrations differ in length as teleoperated ones do, and success is judged there. With
+`length="episode"` it covers the task's whole episode, the expert keeping to its last phase (e.g.
+holding the box up) to the end, and success is judged at the last step, as a policy's episode is.
+A policy trained on "done" recordings never conditions on a state after the expert's end, yet
+must hold box lifting's box up to step 100. Measured on box lifting (100 mixed demonstrations, DP
+8000 steps, validation seeds 45000+), the whole-episode recordings did not help at that training
+length: 0 of 12 ("done") and 0 of 20 ("episode") succeeded, and both networks failed their own
+training seeds too (0 of 10 each): underfitting, not the recording's end, decided there.
+
+`summary.json` records the task, posture, length and cameras (a folder recorded with others is
+refused; one recorded before `length` existed holds "done" recordings) and counts the episode
+files on disk. Hidden `.episode_*.tmp.hdf5` files left by a killed writer are removed on start.
 """
 
 from __future__ import annotations
@@ -45,9 +57,11 @@ class DemoConfig:
     base_seed: int = 0
     max_tries_per_demo: int = 20
     posture: str = "mixed"  # "mixed" ([0, 1]), "compatible" or "incompatible"
+    length: str = "done"  # "done" (the expert's last phase) or "episode" (the task's whole episode)
 
 
 POSTURE_CHOICES = ("mixed", *POSTURE_RANGES)
+LENGTH_CHOICES = ("done", "episode")
 
 
 def posture_for_seed(seed: int, posture: str = "mixed") -> float:
@@ -65,8 +79,12 @@ def record_demo(
     cameras: tuple[str, ...] = (),
     env: BimanualEnv | None = None,
     posture: str = "mixed",
+    length: str = "done",
 ) -> EpisodeRecord:
-    """One scripted episode of `task` with the seed's posture (successful or not)."""
+    """One scripted episode of `task` with the seed's posture (successful or not), until the
+    expert's last phase ends (`length="done"`) or over the task's whole episode ("episode")."""
+    if length not in LENGTH_CHOICES:
+        raise InvalidInputError(f"length must be one of {list(LENGTH_CHOICES)}, got {length!r}")
     own = env is None
     env = env or BimanualEnv(task, cameras=cameras)
     try:
@@ -76,7 +94,7 @@ def record_demo(
             make_expert(task, posture=posture, seed=seed),
             seed,
             record_images=bool(cameras),
-            until_done=True,
+            until_done=length == "done",
         )
         record.attrs["posture"] = posture
         return record
@@ -85,11 +103,11 @@ def record_demo(
             env.close()
 
 
-def _worker(args: tuple[str, list[int], tuple[str, ...], str]) -> list[EpisodeRecord]:
-    task, seeds, cameras, posture = args
+def _worker(args: tuple[str, list[int], tuple[str, ...], str, str]) -> list[EpisodeRecord]:
+    task, seeds, cameras, posture, length = args
     env = BimanualEnv(task, cameras=cameras)
     try:
-        return [record_demo(task, s, cameras, env, posture) for s in seeds]
+        return [record_demo(task, s, cameras, env, posture, length) for s in seeds]
     finally:
         env.close()
 
@@ -121,14 +139,15 @@ def _episode_paths(out: Path) -> list[tuple[int, Path]]:
 
 
 def _check_folder(out: Path, cfg: DemoConfig) -> None:
-    """Refuse a folder recorded for another task, posture or cameras (by its summary.json and the
-    episodes' own task attribute)."""
-    want = {"task": cfg.task, "posture": cfg.posture, "cameras": list(cfg.cameras)}
+    """Refuse a folder recorded for another task, posture, length or cameras (by its summary.json
+    and the episodes' own task attribute)."""
+    want = {"task": cfg.task, "posture": cfg.posture, "length": cfg.length, "cameras": list(cfg.cameras)}
     path = out / SUMMARY_FILE
     if path.exists():
         stored = read_json(path, "demos summary")
         if not isinstance(stored, dict):
             raise FileFormatError(f"{path} is not a demos summary (a JSON object expected)")
+        stored.setdefault("length", "done")  # recorded before `length` existed
         diff = [k for k in want if k in stored and stored[k] != want[k]]
         if diff:
             detail = "; ".join(f"{k} {stored[k]!r} there, {want[k]!r} now" for k in diff)
@@ -166,6 +185,8 @@ def generate_demos(cfg: DemoConfig) -> dict:
             raise InvalidInputError(f"{name} must be at least 1, got {getattr(cfg, name)}")
     if cfg.posture not in POSTURE_CHOICES:
         raise InvalidInputError(f"posture must be one of {list(POSTURE_CHOICES)}, got {cfg.posture!r}")
+    if cfg.length not in LENGTH_CHOICES:
+        raise InvalidInputError(f"length must be one of {list(LENGTH_CHOICES)}, got {cfg.length!r}")
     if cfg.task not in TASKS:
         raise InvalidInputError(f"unknown task {cfg.task!r}; expected one of {sorted(TASKS)}")
     out = prepare_output_dir(cfg.out)
@@ -185,6 +206,7 @@ def generate_demos(cfg: DemoConfig) -> dict:
             "failed_this_run": failed,
             "cameras": list(cfg.cameras),
             "posture": cfg.posture,
+            "length": cfg.length,
         }
 
     write_json_atomic(out / SUMMARY_FILE, summary())  # records the folder's settings from the start
@@ -204,10 +226,10 @@ def generate_demos(cfg: DemoConfig) -> dict:
             if count >= cfg.n or tried >= budget:
                 break
             if pool is None:
-                records = _worker((cfg.task, seeds, cfg.cameras, cfg.posture))
+                records = _worker((cfg.task, seeds, cfg.cameras, cfg.posture, cfg.length))
             else:
                 chunks = [seeds[i :: cfg.workers] for i in range(cfg.workers)]
-                args = [(cfg.task, c, cfg.cameras, cfg.posture) for c in chunks]
+                args = [(cfg.task, c, cfg.cameras, cfg.posture, cfg.length) for c in chunks]
                 records = sorted((r for rs in pool.map(_worker, args) for r in rs), key=lambda r: r.seed)
             for record in records:
                 if count >= cfg.n:
