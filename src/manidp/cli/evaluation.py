@@ -31,7 +31,30 @@ def _safety(args: argparse.Namespace) -> dict | None:
     return SafetyLimits.for_robot(args.safety, None if step == 0 else step).to_dict()
 
 
+def _demo_seeds(folder: Path, task: str) -> tuple[int, ...]:
+    """The seeds a `manidp demos` folder of `task` was recorded on, in episode order."""
+    import h5py
+
+    from manidp.sim.demos import existing_episodes
+
+    if not folder.is_dir():
+        raise InvalidInputError(f"--seeds-of {folder}: not a folder of demonstrations")
+    found = existing_episodes(folder)
+    if not found:
+        raise InvalidInputError(f"--seeds-of {folder}: no episode_*.hdf5 files there")
+    with h5py.File(found[0][0], "r") as f:
+        recorded = f.attrs.get("task")
+    recorded = recorded.decode() if isinstance(recorded, bytes) else recorded
+    if recorded != task:
+        raise InvalidInputError(
+            f"--seeds-of {folder}: its episodes are of task {recorded!r}, not --task {task!r}"
+        )
+    return tuple(seed for _, seed in found)
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
+    if args.seeds_of is not None and args.seed_base is not None:
+        raise InvalidInputError("--seeds-of and --seed-base both choose the seeds; give one")
     safety = _safety(args)  # before anything is loaded
     if args.threads is not None:
         from manidp.utils.threads import limit_threads
@@ -52,6 +75,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         task=args.task,
         episodes=args.episodes,
         **({} if args.seed_base is None else {"seed_base": args.seed_base}),
+        **({} if args.seeds_of is None else {"seed_list": _demo_seeds(args.seeds_of, args.task)}),
         out=args.out,
         workers=args.workers,
         video=args.video,
@@ -127,6 +151,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="first episode seed (default: the test seeds, 30000; choose settings on others, e.g. the "
         "bench's validation seeds from 40000)",
+    )
+    p.add_argument(
+        "--seeds-of",
+        type=Path,
+        default=None,
+        metavar="DEMOS",
+        help="instead: the seeds a `manidp demos` folder was recorded on, the first --episodes of "
+        "them (the policy's own training seeds: does it reproduce what it was trained on?)",
     )
     p.add_argument(
         "--safety",

@@ -26,7 +26,9 @@ CONFIG_FORMAT = "manidp.eval.policy_eval"  # the format tag of eval_config.json 
 class EvalConfig:
     """What to evaluate and where.
 
-    task: a name in `manidp.sim.tasks.TASKS`. episodes: seeds seed_base .. seed_base + episodes - 1.
+    task: a name in `manidp.sim.tasks.TASKS`. episodes: seeds seed_base .. seed_base + episodes - 1,
+    or, with `seed_list`, those seeds (e.g. a demonstration folder's: does the policy reproduce
+    what it was trained on?), of which the first `episodes`.
     workers: processes (spawned; each builds its own policy and environment; 1 = in this process).
     video: record the first `video` episodes with `camera` (0 = none). cameras / image_size:
     cameras in the policy's observations (for image policies; also the video frame size).
@@ -56,8 +58,10 @@ class EvalConfig:
     policy_source: dict[str, Any] | None = None
     push_effort: float = PUSH_EFFORT
     safety: dict[str, Any] | None = None
+    seed_list: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
+        self.seed_list = tuple(int(s) for s in self.seed_list)
         self.out = Path(self.out)
         self.cameras = tuple(self.cameras)
         self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
@@ -65,6 +69,8 @@ class EvalConfig:
     @property
     def seeds(self) -> list[int]:
         """The environment seeds of the episodes, in order."""
+        if self.seed_list:
+            return list(self.seed_list[: max(self.episodes, 0)])
         return [self.seed_base + i for i in range(max(self.episodes, 0))]
 
     def check(self) -> None:
@@ -73,6 +79,8 @@ class EvalConfig:
         for name in ("episodes", "workers"):
             if int(getattr(self, name)) < 1:
                 raise InvalidInputError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if any(s < 0 for s in self.seed_list) or len(set(self.seed_list)) != len(self.seed_list):
+            raise InvalidInputError(f"seed_list must hold distinct seeds >= 0, got {list(self.seed_list)[:10]}")
         if self.video < 0:
             raise InvalidInputError(f"video must be >= 0 (episodes to record), got {self.video}")
         bad = [c for c in (*self.cameras, *([self.camera] if self.video else [])) if c not in CAMERAS]
@@ -102,6 +110,8 @@ class EvalConfig:
             identity["push_effort"] = self.push_effort
         if self.safety is not None:
             identity["safety"] = self.safety
+        if self.seed_list:  # only then, as push_effort
+            identity["seeds"] = self.seeds
         return identity
 
 
