@@ -16,7 +16,8 @@ A policy trained on "done" recordings never conditions on a state after the expe
 must hold box lifting's box up to step 100. Measured on box lifting (100 mixed demonstrations, DP
 8000 steps, validation seeds 45000+), the whole-episode recordings did not help at that training
 length: 0 of 12 ("done") and 0 of 20 ("episode") succeeded, and both networks failed their own
-training seeds too (0 of 10 each): underfitting, not the recording's end, decided there.
+training seeds too (0 of 10 each): not reproducing its own demonstrations, not the recording's
+end, decided there (README, "Why DP fails on v1 box lifting").
 
 `summary.json` records the task, posture, length and cameras (a folder recorded with others is
 refused; one recorded before `length` existed holds "done" recordings) and counts the episode
