@@ -80,7 +80,8 @@ class EvalConfig:
             if int(getattr(self, name)) < 1:
                 raise InvalidInputError(f"{name} must be at least 1, got {getattr(self, name)}")
         if any(s < 0 for s in self.seed_list) or len(set(self.seed_list)) != len(self.seed_list):
-            raise InvalidInputError(f"seed_list must hold distinct seeds >= 0, got {list(self.seed_list)[:10]}")
+            shown = list(self.seed_list)[:10]
+            raise InvalidInputError(f"seed_list must hold distinct seeds >= 0, got {shown}")
         if self.video < 0:
             raise InvalidInputError(f"video must be >= 0 (episodes to record), got {self.video}")
         bad = [c for c in (*self.cameras, *([self.camera] if self.video else [])) if c not in CAMERAS]
