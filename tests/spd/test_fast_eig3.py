@@ -82,7 +82,10 @@ REPEATED = {
 
 
 def test_random_spd_matches_eigh():
-    _check_all(random_spd(500, seed=1, spread=1.5), tol=1e-13)
+    # the reference is itself about 1e-13 off: on the worst of these matrices (invsqrt, index 484)
+    # LAPACK's eigh is 9.2e-14 from the exact result (mpmath, 40 digits) and the closed form 1.1e-13,
+    # 1.5e-13 apart on this machine's LAPACK; 3e-13 bounds the two errors together
+    _check_all(random_spd(500, seed=1, spread=1.5), tol=3e-13)
 
 
 @pytest.mark.parametrize("scale", [0.1, 3.0, 20.0])
