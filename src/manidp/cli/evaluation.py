@@ -33,18 +33,14 @@ def _safety(args: argparse.Namespace) -> dict | None:
 
 def _demo_seeds(folder: Path, task: str) -> tuple[int, ...]:
     """The seeds a `manidp demos` folder of `task` was recorded on, in episode order."""
-    import h5py
-
-    from manidp.sim.demos import existing_episodes
+    from manidp.sim.demos import episode_task, existing_episodes
 
     if not folder.is_dir():
         raise InvalidInputError(f"--seeds-of {folder}: not a folder of demonstrations")
     found = existing_episodes(folder)
     if not found:
         raise InvalidInputError(f"--seeds-of {folder}: no episode_*.hdf5 files there")
-    with h5py.File(found[0][0], "r") as f:
-        recorded = f.attrs.get("task")
-    recorded = recorded.decode() if isinstance(recorded, bytes) else recorded
+    recorded = episode_task(found[0][0])
     if recorded != task:
         raise InvalidInputError(
             f"--seeds-of {folder}: its episodes are of task {recorded!r}, not --task {task!r}"

@@ -156,18 +156,23 @@ def _check_folder(out: Path, cfg: DemoConfig) -> None:
                 f"{out} holds demonstrations recorded with other settings ({detail}); use another --out"
             )
     for _, episode in _episode_paths(out)[:1]:
-        try:
-            with h5py.File(episode, "r") as f:
-                task = f.attrs.get("task")
-        except OSError as err:
-            raise FileFormatError(
-                f"{episode} is not a readable HDF5 episode ({err}); delete it to record it again"
-            ) from err
-        task = task.decode() if isinstance(task, bytes) else task
+        task = episode_task(episode)
         if task is not None and task != cfg.task:
             raise ResumeError(
                 f"{out} holds episodes of task {task!r} ({episode.name}), not {cfg.task!r}; use another --out"
             )
+
+
+def episode_task(path: Path) -> str | None:
+    """The `task` attribute of a recorded episode file (None if it has none)."""
+    try:
+        with h5py.File(path, "r") as f:
+            task = f.attrs.get("task")
+    except OSError as err:
+        raise FileFormatError(
+            f"{path} is not a readable HDF5 episode ({err}); delete it to record it again"
+        ) from err
+    return task.decode() if isinstance(task, bytes) else task
 
 
 def _remove_temporaries(out: Path) -> list[Path]:
