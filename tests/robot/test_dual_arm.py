@@ -277,3 +277,20 @@ def test_setting_a_chain_base_or_tool_moves_its_kinematics(aloha):
     chain.base = shift @ c.base
     chain.tool = c.tool @ tool
     assert torch.allclose(chain.fk(q), shift @ before @ tool, atol=1e-12)
+
+
+def test_smallest_singular_value_vanishes_with_a_straight_wrist(aloha):
+    """With the wrist angle at 0 the forearm-roll and wrist-rotate axes coincide, so the two columns
+    of the Jacobian are equal and the smallest singular value is exactly 0; bending the wrist lifts
+    it, and it is the square root of J J^T's smallest eigenvalue."""
+    q = _random_q(8, 3, scale=0.6)
+    straight = q.clone()
+    straight[:, [4, 11]] = 0.0
+    assert aloha.smallest_singular_values(straight).abs().max() < 1e-10
+    bent = straight.clone()
+    bent[:, [4, 11]] = 0.5
+    sigma = aloha.smallest_singular_values(bent)
+    assert sigma.shape == (8, 2) and sigma.min() > 1e-3
+    for side, jac in enumerate(aloha.jacobians(bent)):
+        lowest = torch.linalg.eigvalsh(jac @ jac.mT)[..., 0]
+        torch.testing.assert_close(sigma[:, side], lowest.clamp_min(0).sqrt(), rtol=1e-7, atol=1e-9)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from manidp.cli.args import (
@@ -99,6 +100,37 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_demo_error(args: argparse.Namespace) -> int:
+    from manidp.data.formats import load_training_episodes
+    from manidp.eval.demo_error import demonstration_error, summarize
+    from manidp.policies import load_policy
+    from manidp.robot import DualArm
+    from manidp.utils.io import write_json_atomic
+
+    policy = load_policy(args.policy)
+    cameras = tuple(getattr(policy.config, "cameras", ()))
+    episodes = load_training_episodes(args.data, robot=args.robot, cameras=cameras)[: args.episodes]
+    arm = DualArm.named(args.robot).joint_names
+    n = len(arm) // 2
+    names = [*arm[:n], "left/gripper", *arm[n:], "right/gripper"]
+    results = []
+    for i, episode in enumerate(episodes):
+        results.append(demonstration_error(policy, episode, seed=args.seed + i))
+        print(f"  {Path(episode.path).name}: {results[-1].arm_mean:.3f} rad", file=sys.stderr, flush=True)
+    summary = summarize(results, names)
+    if args.out is not None:
+        write_json_atomic(args.out, summary)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"{policy.name} fed the observations of {len(results)} episodes of {args.data}:")
+    print(f"  mean |action - recorded| over the arm joints: {summary['arm_mean_abs_rad']:.3f} rad")
+    width = max(len(k) for k in names)
+    for name, row in summary["per_joint"].items():
+        print(f"  {name:{width}s}  mean {row['mean_abs']:.3f}  max {row['max_abs']:.3f}")
+    return 0
+
+
 def _policy_source(args: argparse.Namespace) -> dict[str, str | None]:
     """What the records depend on beyond the policy's name (`manidp.eval.policy_eval.policy_source`)."""
     from manidp.eval.policy_eval import policy_source
@@ -190,3 +222,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=_cmd_eval)
+
+    p = sub.add_parser(
+        "demo-error",
+        help="feed recorded episodes' observations to a policy: how far are its actions from theirs?",
+        description="Teacher-forced replay: each episode's observations go to the policy step by step and "
+        "its actions are compared with the recorded ones, per joint (rad; grippers in opening units). "
+        "A policy already off here has not learned its demonstrations; one that matches them here but "
+        "fails in closed loop fails by compounding error.",
+    )
+    p.add_argument("--policy", type=Path, required=True, help="policy folder (from train)")
+    p.add_argument("--data", type=Path, required=True, help="episodes: an HDF5 folder or a LeRobot dataset")
+    p.add_argument("--episodes", type=positive_int, default=20, help="the first N episodes (default 20)")
+    p.add_argument("--robot", choices=ROBOTS, default="aloha", help="the robot of the data (default aloha)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="sampling seed of the first episode")
+    p.add_argument("--out", type=Path, default=None, help="also write the summary to this JSON file")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_cmd_demo_error)

@@ -179,6 +179,12 @@ class DualArm:
         jac = self._kin(q)[2]
         return jac[..., 0, :, :], jac[..., 1, :, :]
 
+    def smallest_singular_values(self, q: Any) -> torch.Tensor:
+        """(..., 2): each arm's smallest singular value of its 6 x n Jacobian [v; w], [left, right]
+        (m/rad and rad/rad mixed, as the IK weighs them). It is 0 at a kinematic singularity; near
+        one, an IK solution moves by up to |dx| / sigma when its target moves by |dx|."""
+        return torch.stack([torch.linalg.svdvals(j)[..., -1] for j in self.jacobians(q)], -1)
+
     def velocity_ellipsoid(self, q: Any, w: Weights = None, block: Block = "translational"):
         """Each arm's velocity ellipsoid J W W^T J^T: (M_l, M_r), 3x3 (default) or 6x6."""
         jl, jr = self.jacobians(q)
