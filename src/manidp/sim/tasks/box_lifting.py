@@ -143,6 +143,20 @@ def first_solution(arm, side: int, pad_centre: np.ndarray, heading: float, pitch
     return q[best]
 
 
+def pad_target(
+    side: int, centre: np.ndarray, yaw: float, pitch: float, gap: float, lift: float = 0.0
+) -> np.ndarray:
+    """World position (3,) [m] of arm `side`'s pad centre for a box at `centre` (m) with its yaw
+    (rad): on the box's x axis, the pad's edge nearest the face (its top edge once pitched by
+    `pitch`) `gap` m out of the face, `lift` m above the grasp height."""
+    sign = -1.0 if side == 0 else 1.0
+    normal = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    reach = 0.5 * PAD_RADIUS * math.cos(pitch) + PAD_HALF_HEIGHT * abs(math.sin(pitch))
+    pad = np.asarray(centre, dtype=np.float64) + sign * (HALF_SIZE[0] + gap + reach) * normal
+    pad[2] = TABLE_TOP_Z + GRASP_Z + lift
+    return pad
+
+
 def posture_pitch(s: float) -> float:
     """The expert's gripper pitch (rad) at posture s in [0, 1]."""
     return float(np.interp(s, POSTURE_KNOTS, PITCH_KNOTS))
@@ -244,11 +258,8 @@ class BoxLifting(Task):
             normal = np.array([math.cos(yaw), math.sin(yaw), 0.0])  # box x: from the left face to the right
             pitch = posture_pitch(state.s)
             target = home.copy()
-            # the pad's edge nearest the face (its top edge once pitched) comes to `gap` from it
-            reach = 0.5 * PAD_RADIUS * math.cos(pitch) + PAD_HALF_HEIGHT * abs(math.sin(pitch))
             for side, sign in ((0, -1.0), (1, 1.0)):
-                pad = centre + sign * (HALF_SIZE[0] + gap + reach) * normal
-                pad[2] = TABLE_TOP_Z + GRASP_Z + lift
+                pad = pad_target(side, centre, yaw, pitch, gap, lift)
                 wrench = None
                 if press:
                     force = -sign * SQUEEZE_FORCE * normal + np.array([0.0, 0.0, HOLD_FORCE])
