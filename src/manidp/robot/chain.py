@@ -102,6 +102,7 @@ class KinematicChain:
         self._local_const = const.reshape(*self.chain_shape, n, 16)
         self._local_sin, self._local_cos = coef.reshape(*self.chain_shape, n, 2, 16).unbind(-2)
         self._axis_columns = self.axes[..., None]  # (*chains, n, 3, 1)
+        self._single: dict[int, tuple[torch.Tensor, ...]] = {}  # single_chain_columns' constants
 
     def rodrigues_constants(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(C (*chains, n, 16), S (*chains, n, 2, 16)) with joint i's local transform, flattened
@@ -200,6 +201,38 @@ def chain_columns(
         frames, ee = chain._frames(q)
         z = torch.matmul(frames[..., :3, :3], chain._axis_columns).squeeze(-1)  # R_i a_i
         v = torch.linalg.cross(z, ee[..., None, :3, 3] - frames[..., :3, 3], dim=-1)
+    return z, v, ee[..., :3, :3], ee[..., :3, 3]
+
+
+def single_chain_columns(
+    chain: KinematicChain, index: int, q: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """`chain_columns` of one chain `index` (of a chain_shape (k,) chain) alone, for a checked
+    q (..., n) of that chain: z, v (..., n, 3), rotation (..., 3, 3), position (..., 3), without
+    autograd. The same operations on the same values as `chain_columns`, so the numbers are
+    the same to the bit; for inner loops (IK) that need one arm and no gradient."""
+    n, batch = chain.n_joints, q.shape[:-1]
+    consts = chain._single.get(index)
+    if consts is None:  # chain `index`'s slices of the constants, contiguous
+        parts = (chain._local_const, chain._local_sin, chain._local_cos, chain._tool, chain._axis_columns)
+        consts = tuple(t[index].contiguous() for t in parts)
+        chain._single[index] = consts
+    const, sin, cos, tool, axes = consts
+    with torch.no_grad():
+        s, c = torch.sin(q).unsqueeze(-1), torch.cos(q).unsqueeze(-1)
+        local = torch.addcmul(torch.addcmul(const, s, sin), c, cos)
+        joints = local.view(-1, n, 4, 4).unbind(1)
+        pose, frames = joints[0], [joints[0]]
+        for local_i in joints[1:]:
+            pose = torch.bmm(pose, local_i)
+            frames.append(pose)
+        flat = pose.shape[0]
+        # explicit bmm (not matmul, which may hand a 2-D operand to BLAS): as in chain_columns
+        ee = torch.bmm(pose, tool.expand(flat, 4, 4)).view(*batch, 4, 4)
+        stacked = torch.stack(frames, 1)  # (flat, n, 4, 4)
+        z = torch.bmm(stacked[..., :3, :3].reshape(-1, 3, 3), axes.expand(flat, n, 3, 1).reshape(-1, 3, 1))
+        z = z.view(*batch, n, 3)
+        v = torch.linalg.cross(z, ee[..., None, :3, 3] - stacked[..., :3, 3].view(*batch, n, 3), dim=-1)
     return z, v, ee[..., :3, :3], ee[..., :3, 3]
 
 
