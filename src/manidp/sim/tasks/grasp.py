@@ -67,6 +67,8 @@ class WeldGrasp:
         self.body = model.body(self.object_body).id
         self.pad = model.geom(f"{self.side}/pad").id
         self._geom_ids = np.array([model.geom(g).id for g in self.object_geoms])
+        self._is_object = np.zeros(model.ngeom, dtype=bool)  # geom id -> one of the object's
+        self._is_object[self._geom_ids] = True
         self.finger_qadr = model.jnt_qposadr[model.joint(f"vx300s_{self.side}/left_finger").id]
         self._vel = np.zeros(6)
         self._open_at_touch = None
@@ -87,10 +89,10 @@ class WeldGrasp:
         pairs = data.contact.geom  # (ncon, 2) geom ids of the active contacts
         if len(pairs) == 0:
             return False
-        other = np.where(
-            pairs[:, 0] == self.pad, pairs[:, 1], np.where(pairs[:, 1] == self.pad, pairs[:, 0], -1)
-        )
-        return bool(np.isin(other, self._geom_ids).any())
+        first, second = pairs[:, 0], pairs[:, 1]
+        pad_first = first == self.pad  # a contact's other geom: the second if the pad is first
+        other = self._is_object[second] & pad_first
+        return bool(other.any() or (self._is_object[first] & (second == self.pad) & ~pad_first).any())
 
     def relative_speed(self, model: mujoco.MjModel, data: mujoco.MjData) -> float:
         """Linear speed (m/s) of the pad's centre relative to the object's centre, world frame."""
