@@ -319,8 +319,11 @@ class BimanualEnv(gym.Env):
         target = np.concatenate([a[:6], a[7:13]])
         self._set_grippers(a)
         max_delta = self._vmax * self.model.opt.timestep
+        min_delta = -max_delta
         for _ in range(SUBSTEPS):
-            self._setpoint = self._setpoint + np.clip(target - self._setpoint, -max_delta, max_delta)
+            # np.clip's own values, without its Python wrappers (called 50 times a control step)
+            delta = np.minimum(np.maximum(target - self._setpoint, min_delta), max_delta)
+            self._setpoint = self._setpoint + delta
             self.data.ctrl[self._arm_act] = self._setpoint
             mujoco.mj_step(self.model, self.data)
             self.task.physics_step(self.model, self.data)
