@@ -85,3 +85,16 @@ def touch_ball_task():
     TASKS["touch_ball"] = TouchBall
     yield "touch_ball"
     TASKS.pop("touch_ball", None)
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """The simulation tests run in one torch thread (tests/conftest.py gives the suite two): their
+    linear algebra is on 3x3 and 6x6 matrices, where a second MKL / OpenMP thread cannot help, and
+    on a 2-core machine shared with another busy process every hand-off to it can wait for a
+    scheduler slice (measured: box lifting's quick validity check 8.6 s in one thread, 50 s in
+    two). The numbers do not depend on it: validation workers already run in one thread."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
