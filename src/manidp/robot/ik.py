@@ -92,7 +92,9 @@ def _solve_one_arm(
             norm = err.norm(dim=-1)
             if float(norm.max()) < tol:
                 break
-            jac = torch.cat([v, z], -1).mT[..., :rows, :]
-            step = jac.mT @ torch.linalg.solve(jac @ jac.mT + damped, err.unsqueeze(-1))
+            jac_t = torch.cat([v, z], -1)  # J^T (..., n, 6), as the differentiable path's jac.mT
+            if rows == 3:
+                jac_t = jac_t[..., :3]
+            step = jac_t @ torch.linalg.solve(jac_t.mT @ jac_t + damped, err.unsqueeze(-1))
             q = torch.clamp(q + step.squeeze(-1), lower, upper)
     return q, norm
