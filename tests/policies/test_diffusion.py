@@ -47,6 +47,14 @@ def test_unet_shapes_and_presets():
     assert 4e6 < n_params < 6e6  # the CPU preset of DESIGN (about 5.5 M)
 
 
+def test_only_the_trained_prediction_type_is_accepted():
+    """The loss regresses the noise: a config asking the sampler for x0 or v would sample noise."""
+    for other in ("sample", "v_prediction"):
+        with pytest.raises(ValueError, match="prediction_type must be 'epsilon'"):
+            DiffusionConfig(**TINY, prediction_type=other)
+    assert DiffusionConfig(**TINY).prediction_type == "epsilon"
+
+
 def test_loss_falls_when_overfitting_one_batch(dataset):
     policy = _policy(dataset, down_dims=(32, 64))
     batch = _batch(dataset)

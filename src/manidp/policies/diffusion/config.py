@@ -43,6 +43,15 @@ class DiffusionConfig:
 
     uses_ema: ClassVar[bool] = True  # Chi et al. train with an EMA of the weights
 
+    def __post_init__(self) -> None:
+        # the loss regresses the noise and every guidance variant reads the sampler's epsilon: a
+        # network trained so and sampled as another prediction type would return noise, not actions
+        if self.prediction_type != "epsilon":
+            raise ValueError(
+                f"prediction_type must be 'epsilon' (the loss and the guidance predict the noise), "
+                f"got {self.prediction_type!r}"
+            )
+
     @classmethod
     def preset(cls, name: str, **kwargs: Any) -> DiffusionConfig:
         if name not in PRESETS:
