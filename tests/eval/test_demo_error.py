@@ -93,7 +93,7 @@ def test_the_command_names_the_joints_and_writes_its_summary(tmp_path, capsys, m
     argv = ["demo-error", "--policy", str(tmp_path), "--data", str(data), "--out", str(out)]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "vx300s_left/forearm_roll" in printed and "right/gripper" in printed
+    assert "left_forearm_roll" in printed and "right_gripper" in printed
     summary = json.loads(out.read_text())
     assert summary["episodes"] == 2 and summary["arm_mean_abs_rad"] == pytest.approx(0.05)
-    assert list(summary["per_joint"])[6] == "left/gripper"
+    assert list(summary["per_joint"])[6] == "left_gripper"

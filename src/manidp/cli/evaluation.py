@@ -102,17 +102,15 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def _cmd_demo_error(args: argparse.Namespace) -> int:
     from manidp.data.formats import load_training_episodes
+    from manidp.data.layout import layout_width, motor_names
     from manidp.eval.demo_error import demonstration_error, summarize
     from manidp.policies import load_policy
-    from manidp.robot import DualArm
     from manidp.utils.io import write_json_atomic
 
     policy = load_policy(args.policy)
     cameras = tuple(getattr(policy.config, "cameras", ()))
     episodes = load_training_episodes(args.data, robot=args.robot, cameras=cameras)[: args.episodes]
-    arm = DualArm.named(args.robot).joint_names
-    n = len(arm) // 2
-    names = [*arm[:n], "left/gripper", *arm[n:], "right/gripper"]
+    names = motor_names(args.robot, layout_width(args.robot))
     results = []
     for i, episode in enumerate(episodes):
         results.append(demonstration_error(policy, episode, seed=args.seed + i))

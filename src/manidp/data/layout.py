@@ -3,7 +3,8 @@
 when it is read, not when a trained policy meets the robot.
 
 `layout_width(robot)` is 2 n + 2 for the named robot's n joints per arm (both built-in robots,
-ALOHA and the X-Trainer, have 6: 14 values); without a robot, DESIGN's 14.
+ALOHA and the X-Trainer, have 6: 14 values); without a robot, DESIGN's 14. `motor_names` names
+the values.
 """
 
 from __future__ import annotations
@@ -44,3 +45,20 @@ def check_layout(source: object, arrays: dict[str, np.ndarray], robot: str | Non
                 f"{source}: {name} has {got}, expected {width} (on {on}: [left {n} joints, left gripper, "
                 f"right {n} joints, right gripper])"
             )
+
+
+def motor_names(robot: str | None, width: int) -> list[str]:
+    """Names of the `width` values of state and action in DESIGN's layout: `left_<joint>` for the
+    arm joints, `left_gripper`, then the right arm. The joints are the robot's own (ALOHA:
+    waist ... wrist_rotate; X-Trainer: joint1 ... joint6), `joint_<i>` for any other robot."""
+    n = (width - 2) // 2
+    joints = [f"joint_{i}" for i in range(1, n + 1)]
+    if robot == "aloha":
+        from manidp.robot.aloha import ARM_JOINTS
+
+        joints = list(ARM_JOINTS)
+    elif robot == "nova2_xtrainer":
+        joints = [f"joint{i}" for i in range(1, 7)]
+    if width != 2 * n + 2 or len(joints) != n:
+        return [f"value_{i}" for i in range(width)]
+    return [f"{side}_{j}" for side in ("left", "right") for j in (*joints, "gripper")]

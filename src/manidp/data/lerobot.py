@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from manidp.data.layout import motor_names
 from manidp.data.lerobot_stats import as_lists, image_stats, merge_stats, numeric_stats
 from manidp.data.recorded import RecordedEpisode
 from manidp.data.video_io import decode_video, encode_video
@@ -433,23 +434,6 @@ def _video_frames(
             f"{path}: episode {ep} has {len(frames)} frames of {key}, its data {steps} rows"
         )
     return frames[:steps]
-
-
-def motor_names(robot: str | None, width: int) -> list[str]:
-    """Names of the `width` values of state and action in DESIGN's layout: `left_<joint>` for the
-    arm joints, `left_gripper`, then the right arm. The joints are the robot's own (ALOHA:
-    waist ... wrist_rotate; X-Trainer: joint1 ... joint6), `joint_<i>` for any other robot."""
-    n = (width - 2) // 2
-    joints = [f"joint_{i}" for i in range(1, n + 1)]
-    if robot == "aloha":
-        from manidp.robot.aloha import ARM_JOINTS
-
-        joints = list(ARM_JOINTS)
-    elif robot == "nova2_xtrainer":
-        joints = [f"joint{i}" for i in range(1, 7)]
-    if width != 2 * n + 2 or len(joints) != n:
-        return [f"value_{i}" for i in range(width)]
-    return [f"{side}_{j}" for side in ("left", "right") for j in (*joints, "gripper")]
 
 
 def _names(feature: Any) -> list[str] | None:

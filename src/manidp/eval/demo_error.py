@@ -20,8 +20,6 @@ import torch
 from manidp.data.dataset import Episode
 from manidp.errors import InvalidInputError
 
-ARM = np.r_[0:6, 7:13]  # the arm joints of the 14-value layout (grippers at 6 and 13)
-
 
 @dataclass
 class DemoError:
@@ -37,8 +35,10 @@ class DemoError:
 
     @property
     def arm_mean(self) -> float:
-        """The mean over steps and the 12 arm joints [rad]."""
-        return float(self.errors[:, ARM].mean())
+        """The mean over steps and the arm joints (all but each arm's gripper, the layout's last
+        value per arm) [rad]."""
+        n = self.errors.shape[1] // 2
+        return float(np.delete(self.errors, [n - 1, 2 * n - 1], axis=1).mean())
 
 
 def step_observation(episode: Episode, t: int) -> dict[str, Any]:
